@@ -1,0 +1,1 @@
+"""Exploration agent: frontiers, map post-processing, bump detector, Theta*, follower."""

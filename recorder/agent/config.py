@@ -1,0 +1,54 @@
+"""Exploration, planner and follower parameters (explore_lite's names where they exist)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from replay.config import param
+
+
+@dataclass
+class ExploreConfig:
+    """explore_lite frontier exploration and the paper's enhancements."""
+
+    potential_scale: float = param(3.0, "α: weight of the distance (or path length) to a frontier",
+                                   range=(0.0, None))
+    gain_scale: float = param(1.0, "β: weight of the frontier size", range=(0.0, None))
+    orientation_scale: float = param(0.0, "γ: weight of |turn angle| (orient enhancement)",
+                                     range=(0.0, None))
+    min_frontier_size: float = param(0.75, "frontiers shorter than this (m) are ignored",
+                                     range=(0.0, None))
+    planner_frequency: float = param(1.0, "frontier re-evaluation rate (Hz)", range=(0.01, 100.0))
+    progress_timeout: float = param(30.0, "blacklist a goal after this long without progress (s)",
+                                    range=(0.1, None))
+    use_path_cost: bool = param(False, "orient: cost uses planned path length, not straight distance")
+    expand: bool = param(False, "expand: max-pool to 0.1 m and grow obstacles by one cell")
+    bump: bool = param(False, "bump: mark the cell ahead occupied when forward makes no progress")
+    bump_window: float = param(1.0, "bump: time with forward commanded and no motion (s)",
+                               range=(0.1, None))
+    bump_min_motion: float = param(0.05, "bump: SLAM motion below this over the window (m) is a bump",
+                                   range=(0.0, None))
+
+
+@dataclass
+class PlannerConfig:
+    """Theta* on the (post-processed) exploration map."""
+
+    algorithm: str = param("theta_star", "path planner", choices=("theta_star", "a_star"))
+    frequency: float = param(5.0, "replanning rate (Hz)", range=(0.01, 100.0))
+    unknown_cost: float = param(2.0, "cost multiplier for travelling through unknown cells",
+                                range=(1.0, None))
+    robot_radius: float = param(0.2, "obstacles are inflated by this radius (m)", range=(0.0, 2.0))
+
+
+@dataclass
+class FollowerConfig:
+    """Discrete-action path follower with look-around and tracking-loss recovery."""
+
+    heading_tolerance_deg: float = param(5.0, "go forward when |heading error| is below this",
+                                         range=(0.0, 180.0))
+    look_around: bool = param(True, "turn 360° left at the start")
+    waypoint_tolerance: float = param(0.15, "a path point counts as reached within this (m)",
+                                      range=(0.0, None))
+    recovery_forward: float = param(0.5, "recovery: forward time between the two 180° turns (s)",
+                                    range=(0.0, None))

@@ -1,0 +1,171 @@
+"""The recorder's configuration tree: every knob of a session, in one typed object.
+
+Sections: sim, camera, robot, slam, explore, planner, follower, recorder.  The
+whole resolved tree is written into every log as TOML.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from recorder.agent.config import ExploreConfig, FollowerConfig, PlannerConfig
+from replay.config import ConfigError, apply_overrides, from_toml, param, to_toml
+from replay.slam.config import SlamConfig
+
+VARIANTS = ("base", "bump", "expand", "orient")
+
+
+@dataclass
+class SimConfig:
+    """The pybullet world."""
+
+    control_rate: float = param(10.0, "action and camera rate (Hz)", range=(1.0, 100.0))
+    physics_substeps: int = param(4, "collision sub-steps per action", range=(1, 100))
+    start_jitter: float = param(0.1, "seeded start-position jitter (m) between repeats",
+                                range=(0.0, 1.0))
+    start_yaw_jitter_deg: float = param(10.0, "seeded start-heading jitter (deg)", range=(0.0, 180.0))
+
+
+@dataclass
+class CameraConfig:
+    """The robot's RGB-D camera."""
+
+    width: int = param(160, "image width (px)", choices=None, range=(16, 1280))
+    height: int = param(120, "image height (px)", range=(12, 960))
+    hfov_deg: float = param(90.0, "horizontal field of view (deg)", range=(10.0, 170.0))
+    mount_height: float = param(1.25, "camera height above the floor (m)", range=(0.05, 3.0))
+    near: float = param(0.05, "near clip plane (m)", range=(0.001, 1.0))
+    far: float = param(10.0, "far clip plane (m); depth beyond is missing", range=(1.0, 100.0))
+    depth_noise_std: float = param(0.0, "seeded Gaussian depth noise, relative (σ/depth)",
+                                   range=(0.0, 0.2))
+
+
+@dataclass
+class RobotConfig:
+    """The cylinder robot and its discrete actions."""
+
+    radius: float = param(0.2, "body radius (m)", range=(0.05, 1.0))
+    body_height: float = param(1.3, "body height (m)", range=(0.1, 3.0))
+    forward_speed: float = param(0.25, "forward speed (m/s)", range=(0.01, 5.0))
+    turn_speed_deg: float = param(30.0, "turning speed (deg/s)", range=(1.0, 360.0))
+
+
+@dataclass
+class RecorderConfig:
+    """The session loop and the log it writes."""
+
+    variant: str = param("orient", "exploration variant (cumulative presets)", choices=VARIANTS)
+    mode: str = param("rgbd", "depth source for SLAM", choices=("rgbd", "mono"))
+    duration: float = param(240.0, "session length (simulated s)", range=(0.1, 36000.0))
+    map_rate: float = param(1.0, "/slam/map output rate (Hz)", range=(0.01, 100.0))
+    chunk_seconds: float = param(1.0, "close a log chunk at least this often (log time, s)",
+                                 range=(0.01, 60.0))
+    compression: str = param("zstd", "MCAP chunk compression", choices=("zstd", "lz4", "none"))
+    depth_encoding: str = param("32FC1", "depth image encoding in the log", choices=("32FC1", "16UC1"))
+
+
+@dataclass
+class Config:
+    """The whole configuration of a session."""
+
+    sim: SimConfig = field(default_factory=SimConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    slam: SlamConfig = field(default_factory=SlamConfig)
+    explore: ExploreConfig = field(default_factory=ExploreConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    follower: FollowerConfig = field(default_factory=FollowerConfig)
+    recorder: RecorderConfig = field(default_factory=RecorderConfig)
+
+
+def variant_explore(variant: str) -> ExploreConfig:
+    """The explore section of a variant preset; presets are cumulative (paper, Table 1).
+
+    base:   explore_lite as released (gain_scale 1.0, min_frontier_size 0.75 m);
+    bump:   + bump detector;
+    expand: + max-pool to 0.1 m and obstacle growth;
+    orient: + path-length cost and orientation term (gain 0.1, min size 0.25 m).
+
+    Raises:
+        ConfigError: unknown variant.
+    """
+    if variant not in VARIANTS:
+        raise ConfigError(f"unknown variant {variant!r}: valid variants: {', '.join(VARIANTS)}")
+    cfg = ExploreConfig()
+    level = VARIANTS.index(variant)
+    cfg.bump = level >= 1
+    cfg.expand = level >= 2
+    if level >= 3:
+        cfg.use_path_cost = True
+        cfg.orientation_scale = 10.0
+        cfg.gain_scale = 0.1
+        cfg.min_frontier_size = 0.25
+    return cfg
+
+
+def make_config(variant: str = "orient", overrides: list[str] | None = None,
+                toml_path: str | Path | None = None) -> Config:
+    """Resolve a configuration: variant preset, then a TOML file, then ``--set`` overrides.
+
+    Args:
+        variant: preset for the explore section.
+        overrides: ``section.key=value`` strings.
+        toml_path: optional TOML file of overrides.
+
+    Returns:
+        The resolved, validated configuration.
+
+    Raises:
+        ConfigError: anything invalid, naming the key.
+    """
+    cfg = Config(explore=variant_explore(variant))
+    cfg.recorder.variant = variant
+    if toml_path is not None:
+        p = Path(toml_path)
+        try:
+            text = p.read_text()
+        except OSError as err:
+            raise ConfigError(f"cannot read configuration {p}: {err.strerror}") from err
+        import tomllib
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"{p}: not valid TOML: {err}") from err
+        flat = list(_flatten(data))
+        cfg = apply_overrides(cfg, flat)
+    if overrides:
+        cfg = apply_overrides(cfg, overrides)
+    return cfg
+
+
+def _flatten(d: dict, prefix: str = ""):
+    import json
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _flatten(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}={json.dumps(v) if isinstance(v, str) else _scalar(v)}"
+
+
+def _scalar(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, list):
+        return "[" + ", ".join(_scalar(x) if not isinstance(x, str) else f'"{x}"' for x in v) + "]"
+    return repr(v)
+
+
+def config_to_toml(cfg: Config) -> str:
+    """TOML text of the whole configuration (stored in every log)."""
+    return to_toml(cfg)
+
+
+def config_from_toml(text: str) -> Config:
+    """Parse the TOML text written by :func:`config_to_toml`."""
+    return from_toml(Config, text)
+
+
+__all__ = ["Config", "ConfigError", "VARIANTS", "make_config", "variant_explore",
+           "config_to_toml", "config_from_toml", "dataclasses"]

@@ -1,0 +1,35 @@
+"""The project's error base class and the command-line error contract."""
+
+from __future__ import annotations
+
+import sys
+import traceback
+from typing import Callable
+
+
+class VslamError(Exception):
+    """Base of every error a user can cause; the CLI prints it as one line."""
+
+
+def run_main(fn: Callable[[list[str]], int], argv: list[str] | None, prog: str) -> int:
+    """Run a CLI body: user errors → one line on stderr and exit 2, no traceback.
+
+    ``--debug`` anywhere on the command line shows the traceback instead.
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in args
+    if debug:
+        args.remove("--debug")
+    from replay.config import ConfigError
+    try:
+        return fn(args)
+    except (VslamError, ConfigError) as err:
+        if debug:
+            traceback.print_exc()
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 1

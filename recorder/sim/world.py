@@ -14,7 +14,7 @@ import tempfile
 
 import cv2
 import numpy as np
-import pybullet as pb
+from recorder.sim._pybullet import pb
 
 from recorder.agent.actions import Action
 from recorder.sim.scene import Box, SceneSpec
@@ -128,16 +128,21 @@ class World:
                     body = pb.createMultiBody(0, -1, vs, physicsClientId=c)
                     pb.changeVisualShape(body, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1],
                                          physicsClientId=c)
+        # a body without a visual shape is rendered from its collision shape: give collision
+        # bodies a speck of a visual far below the floor instead
+        hidden = pb.createVisualShape(pb.GEOM_SPHERE, radius=1e-3, visualFramePosition=[0, 0, -50],
+                                      rgbaColor=[0, 0, 0, 0], physicsClientId=c)
         self._obstacles = set()
         for b in self.spec.obstacles(max_height=self.body_height):
             col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[b.sx / 2, b.sy / 2, b.sz / 2],
                                           physicsClientId=c)
-            body = pb.createMultiBody(0, col, -1, [b.cx, b.cy, b.z0 + b.sz / 2], physicsClientId=c)
+            body = pb.createMultiBody(0, col, hidden, [b.cx, b.cy, b.z0 + b.sz / 2], physicsClientId=c)
             self._obstacles.add(body)
         col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=self.radius, height=self.body_height - 0.04,
                                       physicsClientId=c)
         # mass > 0 so the broadphase pairs it with the static scene
-        self._robot = pb.createMultiBody(1.0, col, -1, [0, 0, self.body_height / 2 + 0.02], physicsClientId=c)
+        self._robot = pb.createMultiBody(1.0, col, hidden, [0, 0, self.body_height / 2 + 0.02],
+                                         physicsClientId=c)
 
     def close(self) -> None:
         """Disconnect the pybullet instance."""

@@ -1,0 +1,108 @@
+"""``vslam-record``: scenes, sessions and sweeps.
+
+User errors end with one line on stderr and exit code 2; ``--debug`` shows the traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from replay.errors import VslamError, run_main
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse exits 2 with usage; keep it to one line
+        raise VslamError(message)
+
+
+def _cmd_scenes_list(args: argparse.Namespace) -> int:
+    from recorder.sim.suites import load_suite
+    refs = load_suite(args.suite)
+    rows = [{"id": r.id, "seed": r.seed, "area_m2": r.area_m2, "size": r.size} for r in refs]
+    if args.json:
+        print(json.dumps(rows))
+    else:
+        print(f"{'id':<14} {'seed':>6} {'area_m2':>8}  size")
+        for r in rows:
+            print(f"{r['id']:<14} {r['seed']:>6} {r['area_m2']:>8.1f}  {r['size']}")
+        n_small = sum(r["size"] == "small" for r in rows)
+        print(f"{len(rows)} scenes: {n_small} small, {len(rows) - n_small} large (split at 60 m²)")
+    return 0
+
+
+def _cmd_scenes_show(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from recorder.config import make_config
+    from recorder.sim.gtmap import ground_truth_map
+    from recorder.sim.render import depth_to_image, scene_map_image, write_png
+    from recorder.sim.suites import load_scene
+    from recorder.sim.world import world_from_config
+
+    cfg = make_config("orient", args.set)
+    spec = load_scene(args.scene)
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise VslamError(f"output {out} exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    grid = ground_truth_map(spec, robot_radius=cfg.robot.radius, max_height=cfg.robot.body_height)
+    write_png(out / "map.png", scene_map_image(spec, grid))
+    (out / "scene.json").write_text(spec.to_json())
+    written = ["map.png", "scene.json"]
+    with world_from_config(spec, cfg) as world:
+        x, y, yaw = spec.start
+        frames = [("start", x, y, yaw)]
+        # one view from the middle of each room, looking at its longer extent
+        for r in spec.rooms[: args.frames - 1]:
+            cx, cy = (r.x0 + r.x1) / 2, (r.y0 + r.y1) / 2
+            frames.append((r.name, cx, cy, 0.0 if (r.x1 - r.x0) >= (r.y1 - r.y0) else math.pi / 2))
+        for i, (name, fx, fy, fyaw) in enumerate(frames):
+            if not world.set_pose(fx, fy, fyaw):
+                continue
+            rgb, depth = world.render()
+            pair = np.hstack([rgb[:, :, ::-1], depth_to_image(depth)])
+            fname = f"frame_{i:02d}_{name}.png"
+            write_png(out / fname, pair)
+            written.append(fname)
+    print(f"{spec.id}: {spec.area_m2:g} m², {len(spec.rooms)} rooms, {len(spec.doorways)} doorways, "
+          f"{len(spec.furniture)} furniture, {len(spec.low_obstacles)} low obstacles; "
+          f"ground-truth known area {grid.known_area_m2():.1f} m²")
+    print(f"wrote {', '.join(written)} to {out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="vslam-record", description="Record closed-loop exploration sessions in simulation.")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sc = sub.add_parser("scenes", help="list and show procedural scenes")
+    scs = sc.add_subparsers(dest="scenes_command", required=True, parser_class=_Parser)
+    ls = scs.add_parser("list", help="the scenes of a suite")
+    ls.add_argument("suite")
+    ls.add_argument("--json", action="store_true", help="print a JSON list")
+    ls.set_defaults(func=_cmd_scenes_list)
+    sh = scs.add_parser("show", help="write the ground-truth map and camera frames of a scene as PNG")
+    sh.add_argument("scene", help="SUITE/NN or apartment:SEED:AREA")
+    sh.add_argument("-o", "--output", required=True, help="output folder")
+    sh.add_argument("--frames", type=int, default=5, help="number of camera frames")
+    sh.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="configuration override")
+    sh.set_defaults(func=_cmd_scenes_show)
+    return p
+
+
+def _main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``vslam-record``."""
+    return run_main(_main, argv, "vslam-record")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

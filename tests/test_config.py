@@ -1,0 +1,79 @@
+"""The configuration tree: TOML round trip, overrides, and errors that name the key."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from recorder.config import VARIANTS, Config, config_from_toml, config_to_toml, make_config
+from replay.config import ConfigError
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_resolved_configuration_round_trips_through_toml(variant):
+    cfg = make_config(variant, ["slam.Grid/CellSize=0.1", "camera.width=320", "camera.height=240"])
+    text = config_to_toml(cfg)
+    assert config_from_toml(text) == cfg
+    assert config_to_toml(config_from_toml(text)) == text
+
+
+def test_variants_are_cumulative_in_the_papers_order():
+    base, bump, expand, orient = (make_config(v).explore for v in VARIANTS)
+    assert not base.bump and not base.expand and not base.use_path_cost
+    assert bump.bump and not bump.expand
+    assert expand.bump and expand.expand and not expand.use_path_cost
+    assert orient.bump and orient.expand and orient.use_path_cost
+    assert base.gain_scale == 1.0 and orient.gain_scale == 0.1
+    assert base.min_frontier_size == 0.75 and orient.min_frontier_size == 0.25
+    assert orient.orientation_scale == 10.0
+
+
+def test_override_reaches_the_nested_rtabmap_key():
+    cfg = make_config("base", ["slam.Grid/RangeMax=3.5", "explore.gain_scale=0.5"])
+    assert cfg.slam.grid_range_max == 3.5
+    assert cfg.explore.gain_scale == 0.5
+
+
+def test_unknown_key_names_it_and_suggests_the_closest():
+    with pytest.raises(ConfigError) as e:
+        make_config("base", ["explore.gain_scal=1"])
+    assert "explore.gain_scal" in str(e.value) and "gain_scale" in str(e.value)
+    with pytest.raises(ConfigError) as e:
+        make_config("base", ["slam.Grid/CelSize=0.1"])
+    assert "Grid/CellSize" in str(e.value)
+    with pytest.raises(ConfigError) as e:
+        make_config("base", ["camra.width=320"])
+    assert "camera" in str(e.value)
+
+
+@pytest.mark.parametrize("override,needle", [
+    ("camera.width=3", "[16, 1280]"),
+    ("camera.width=abc", "integer"),
+    ("explore.gain_scale=nan", "finite"),
+    ("robot.radius=-1", "range"),
+    ("planner.algorithm=dijkstra", "theta_star"),
+    ("follower.look_around=2", "true or false"),
+])
+def test_bad_values_name_the_key_and_the_allowed_range(override, needle):
+    with pytest.raises(ConfigError) as e:
+        make_config("base", [override])
+    key = override.split("=")[0]
+    assert key in str(e.value) and needle in str(e.value)
+
+
+def test_toml_file_overrides_apply(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text('[camera]\nwidth = 320\nheight = 240\n[slam]\n"Grid/CellSize" = 0.1\n')
+    cfg = make_config("orient", toml_path=p)
+    assert (cfg.camera.width, cfg.camera.height, cfg.slam.grid_cell_size) == (320, 240, 0.1)
+    p.write_text("[camera]\nwidht = 320\n")
+    with pytest.raises(ConfigError, match="camera.widht"):
+        make_config("orient", toml_path=p)
+
+
+def test_default_tree_has_every_section():
+    cfg = Config()
+    for name in ("sim", "camera", "robot", "slam", "explore", "planner", "follower", "recorder"):
+        assert hasattr(cfg, name)
+    assert not math.isnan(cfg.camera.hfov_deg)

@@ -75,6 +75,48 @@ def _cmd_scenes_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_session(args: argparse.Namespace) -> int:
+    import signal
+
+    from recorder.config import make_config
+    from recorder.session import Session
+
+    overrides = list(args.set)
+    if args.duration is not None:
+        if not math.isfinite(args.duration) or args.duration <= 0:
+            raise VslamError(f"--duration must be a positive number of seconds, got {args.duration:g}")
+        overrides.append(f"recorder.duration={args.duration!r}")
+    overrides.append(f"recorder.mode={args.mode}")
+    cfg = make_config(args.variant, overrides, toml_path=args.config)
+    out = Path(args.output)
+    if out.is_dir():
+        raise VslamError(f"output {out} is a folder, not a log file")
+    if out.exists() and not args.force:
+        raise VslamError(f"output {out} exists: pass --force to overwrite it")
+    if not out.parent.exists():
+        out.parent.mkdir(parents=True, exist_ok=True)
+    depth_source = None
+    if args.mode == "mono":
+        if args.depth_model is None:
+            raise VslamError("--mode mono needs --depth-model CKPT")
+        from replay.depth import load_depth_source  # the depth network's inference entry point
+        depth_source = load_depth_source(args.depth_model)
+    session = Session(args.scene, cfg, seed=args.seed, depth_source=depth_source)
+    interrupted = {"flag": False}
+
+    def on_sigint(signum, frame):  # finish the file cleanly on Ctrl-C
+        interrupted["flag"] = True
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        result = session.run(out, progress=not args.quiet, stop=lambda: interrupted["flag"])
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    print(result.summary())
+    print(f"log: {out}")
+    return 130 if result.interrupted else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="vslam-record", description="Record closed-loop exploration sessions in simulation.")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -91,6 +133,19 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("--frames", type=int, default=5, help="number of camera frames")
     sh.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="configuration override")
     sh.set_defaults(func=_cmd_scenes_show)
+    se = sub.add_parser("session", help="record one closed-loop exploration session into an MCAP log")
+    se.add_argument("--scene", required=True, help="SUITE/NN or apartment:SEED:AREA")
+    se.add_argument("--variant", default="orient", help="base, bump, expand or orient (cumulative)")
+    se.add_argument("--mode", default="rgbd", choices=("rgbd", "mono"), help="depth source for SLAM")
+    se.add_argument("--depth-model", default=None, help="depth network checkpoint (mono mode)")
+    se.add_argument("--duration", type=float, default=None, help="session length, simulated seconds")
+    se.add_argument("--seed", type=int, default=0, help="repeat seed (start jitter, depth noise)")
+    se.add_argument("--config", default=None, help="TOML file of configuration overrides")
+    se.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="configuration override")
+    se.add_argument("-o", "--output", required=True, help="the log to write (.mcap)")
+    se.add_argument("--force", action="store_true", help="overwrite an existing output")
+    se.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    se.set_defaults(func=_cmd_session)
     return p
 
 

@@ -1,0 +1,302 @@
+"""One closed-loop session: sim → SLAM → explore → plan → follow, recorded into one MCAP log.
+
+The loop runs on simulated time only (tick k is at k / control_rate seconds).  Each
+tick the simulator renders, SLAM steps on exactly the bits that are then written to
+the log, the agent decides from the SLAM map, pose and status alone, and the
+simulator executes the action.  The simulator's truth goes to ``/ground_truth/*``
+and is never an input to SLAM or the agent.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import time
+from dataclasses import dataclass, field
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from recorder.agent.actions import Action
+from recorder.config import Config, config_to_toml
+from recorder.sim.gtmap import ground_truth_map
+from recorder.sim.render import grid_to_image
+from recorder.sim.scene import SceneSpec
+from recorder.sim.suites import load_scene
+from recorder.sim.world import World, world_from_config
+from replay.errors import VslamError
+from replay.geometry import base_to_camera_optical, se2_to_matrix
+from replay.grid import OccupancyGrid
+from replay.metrics.coverage import coverage_rel
+
+NS = 1_000_000_000
+
+
+class SessionError(VslamError):
+    """A session cannot start or cannot go on (bad scene, unwritable output, full disk)."""
+
+
+@dataclass
+class SessionResult:
+    """What a session did; ``timings`` are wall-clock seconds per stage (never logged)."""
+
+    path: Path | None
+    scene: str
+    variant: str
+    seed: int
+    duration_s: float
+    coverage_rel: float
+    losses: int
+    done: bool
+    interrupted: bool
+    ticks: int
+    bumps: int
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def summary(self) -> str:
+        """The one-line summary ``vslam-record session`` prints."""
+        state = "done" if self.done else ("interrupted" if self.interrupted else "not done")
+        return (f"{self.scene} {self.variant} seed {self.seed}: {self.duration_s:.1f} s, "
+                f"relative coverage {100 * self.coverage_rel:.1f} %, tracking losses {self.losses}, "
+                f"exploration {state}")
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of the packages that shape a log's content."""
+    out = {"python": platform.python_version()}
+    for name in ("vslam-explore", "numpy", "scipy", "opencv-python-headless", "open3d", "pybullet",
+                 "mcap", "rosbags", "torch"):
+        try:
+            out[name] = importlib_metadata.version(name)
+        except importlib_metadata.PackageNotFoundError:
+            out[name] = "absent"
+    return out
+
+
+def jittered_start(world: World, spec: SceneSpec, cfg: Config, seed: int) -> tuple[float, float, float]:
+    """The start pose for a repeat: the scene's start moved by a seeded jitter.
+
+    Seed 0 is the scene's own start pose; other seeds move it by up to
+    ``sim.start_jitter`` metres and ``sim.start_yaw_jitter_deg`` degrees.
+    """
+    x, y, yaw = spec.start
+    if seed == 0:
+        return x, y, yaw
+    rng = np.random.default_rng([seed, 0x5EED])
+    for _ in range(50):
+        dx, dy = rng.uniform(-1, 1, size=2) * cfg.sim.start_jitter
+        dyaw = math.radians(float(rng.uniform(-1, 1)) * cfg.sim.start_yaw_jitter_deg)
+        if not world.collides(x + dx, y + dy):
+            return x + float(dx), y + float(dy), math.atan2(math.sin(yaw + dyaw), math.cos(yaw + dyaw))
+    return x, y, yaw
+
+
+def _twist_of(action: Action, cfg: Config):
+    from replay.log.messages import Twist
+    if action == Action.FORWARD:
+        return Twist(linear_x=cfg.robot.forward_speed, angular_z=0.0)
+    if action in (Action.LEFT, Action.RIGHT):
+        w = math.radians(cfg.robot.turn_speed_deg)
+        return Twist(linear_x=0.0, angular_z=w if action == Action.LEFT else -w)
+    return Twist()
+
+
+def _png(grid: OccupancyGrid) -> bytes:
+    ok, buf = cv2.imencode(".png", grid_to_image(grid, scale=1))
+    return buf.tobytes()
+
+
+class Session:
+    """One closed-loop session.
+
+    Args:
+        scene: a scene id (``bench31/03``, ``apartment:7:80``) or a spec.
+        cfg: the resolved configuration (variant, mode and duration in ``cfg.recorder``).
+        seed: drives what varies between repeats (start jitter, depth noise).
+        depth_source: for ``mono`` mode, a callable RGB → depth (the depth network).
+    """
+
+    def __init__(self, scene: str | SceneSpec, cfg: Config, seed: int = 0,
+                 depth_source: Callable[[np.ndarray], np.ndarray] | None = None):
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise SessionError(f"seed must be a non-negative integer, got {seed!r}")
+        self.spec = load_scene(scene) if isinstance(scene, str) else scene
+        self.cfg = cfg
+        self.seed = seed
+        if cfg.recorder.mode == "mono" and depth_source is None:
+            raise SessionError("mono mode needs a depth network: pass --depth-model CKPT")
+        self.depth_source = depth_source
+        self.gt = ground_truth_map(self.spec, robot_radius=cfg.robot.radius, max_height=cfg.robot.body_height)
+
+    def run(self, out_path: str | Path | None, *, progress: bool = False,
+            stop: Callable[[], bool] = lambda: False, write_log: bool = True) -> SessionResult:
+        """Run the loop until the duration, exploration done, or ``stop()``.
+
+        Args:
+            out_path: the log to write (``None`` with ``write_log=False`` to record nothing).
+            progress: show a tqdm bar in simulated seconds.
+            stop: polled every tick; True ends the session cleanly (SIGINT).
+            write_log: False runs the same loop without logging (the overhead benchmark).
+
+        Raises:
+            SessionError: the log cannot be written (e.g. a full disk); what was
+                written before stays readable.
+        """
+        from recorder.agent.explorer import Explorer
+        from replay.slam import Slam
+
+        cfg = self.cfg
+        rec = cfg.recorder
+        world = world_from_config(self.spec, cfg, seed=self.seed)
+        timings = {"render": 0.0, "slam": 0.0, "agent": 0.0, "log": 0.0, "sim": 0.0}
+        writer = None
+        try:
+            start = jittered_start(world, self.spec, cfg, self.seed)
+            world.set_pose(*start)
+            slam = Slam(cfg.slam, world.camera, mount_height=cfg.camera.mount_height,
+                        depth_source=self.depth_source)
+            agent = Explorer(cfg.explore, cfg.planner, cfg.follower, robot=cfg.robot)
+            if write_log:
+                writer = self._open_log(out_path, world, start)
+            dt_ns = int(round(NS / cfg.sim.control_rate))
+            n_ticks = int(math.floor(rec.duration * cfg.sim.control_rate + 1e-9))
+            bar = None
+            if progress:
+                from tqdm import tqdm
+                bar = tqdm(total=rec.duration, unit="s", desc=self.spec.id, leave=False,
+                           bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim s "
+                                      "[{elapsed}<{remaining}]")
+            grid = None
+            done = interrupted = False
+            losses = 0
+            tick = 0
+            for tick in range(n_ticks):
+                if stop():
+                    interrupted = True
+                    break
+                t_ns = tick * dt_ns
+                t0 = time.perf_counter()
+                rgb, depth = world.render()
+                depth = self._as_logged_depth(depth)
+                t1 = time.perf_counter()
+                out = slam.step(rgb, depth, t_ns)
+                t2 = time.perf_counter()
+                if out.grid is not None:
+                    grid = out.grid
+                decision = agent.step(t_ns / NS, grid, out.pose2d, out.tracking_ok)
+                t3 = time.perf_counter()
+                if writer is not None:
+                    self._log_tick(writer, t_ns, rgb, depth, out, decision, world)
+                t4 = time.perf_counter()
+                world.step(decision.action)
+                t5 = time.perf_counter()
+                timings["render"] += t1 - t0
+                timings["slam"] += t2 - t1
+                timings["agent"] += t3 - t2
+                timings["log"] += t4 - t3
+                timings["sim"] += t5 - t4
+                losses = out.n_losses
+                if bar is not None and tick % 10 == 9:
+                    bar.update(1.0)
+                if decision.done:
+                    done = True
+                    break
+            ticks = tick + 1 if n_ticks and not interrupted else tick
+            if bar is not None:
+                bar.close()
+            cov = coverage_rel(grid, self.gt) if grid is not None else 0.0
+            result = SessionResult(path=Path(out_path) if writer is not None else None, scene=self.spec.id,
+                                   variant=rec.variant, seed=self.seed, duration_s=ticks * dt_ns / NS,
+                                   coverage_rel=cov, losses=losses, done=done, interrupted=interrupted,
+                                   ticks=ticks, bumps=world.bumps, timings=timings)
+            if writer is not None:
+                self._guard(writer.add_metadata, "result", {
+                    "duration_s": result.duration_s, "coverage_rel": round(cov, 6), "losses": losses,
+                    "done": done, "interrupted": interrupted, "ticks": ticks})
+                self._guard(writer.close)
+            return result
+        except BaseException:
+            if writer is not None:
+                writer.abort()
+            raise
+        finally:
+            world.close()
+
+    # -- logging --------------------------------------------------------------------------------
+    def _as_logged_depth(self, depth: np.ndarray) -> np.ndarray:
+        """Depth exactly as it will be stored: SLAM must consume the logged bits."""
+        if self.cfg.recorder.depth_encoding == "16UC1":
+            return np.round(np.clip(depth, 0, 65.535) * 1000.0).astype(np.uint16)
+        return depth
+
+    def _guard(self, fn, *args):
+        try:
+            return fn(*args)
+        except OSError as err:
+            raise SessionError(f"cannot write the log: {err.strerror or err}") from err
+
+    def _open_log(self, out_path, world: World, start):
+        from replay.log import LogWriter
+        from replay.log.messages import Transform
+
+        cfg = self.cfg
+        path = Path(out_path)
+        try:
+            writer = LogWriter(path, chunk_seconds=cfg.recorder.chunk_seconds, compression=cfg.recorder.compression)
+        except VslamError as err:
+            raise SessionError(str(err)) from err
+        self._guard(writer.add_metadata, "session", {
+            "scene": self.spec.id, "variant": cfg.recorder.variant, "mode": cfg.recorder.mode,
+            "seed": str(self.seed), "duration_s": cfg.recorder.duration,
+            "control_rate_hz": cfg.sim.control_rate})
+        self._guard(writer.add_metadata, "scene", {"spec": self.spec.to_json()})
+        self._guard(writer.add_metadata, "seeds", {"session": str(self.seed), "scene": str(self.spec.seed)})
+        self._guard(writer.add_metadata, "config", {"toml": config_to_toml(cfg)})
+        self._guard(writer.add_metadata, "versions", package_versions())
+        self._guard(writer.add_metadata, "ground_truth", {
+            "frame": "world", "start_pose": list(start), "known_area_m2": round(self.gt.known_area_m2(), 6),
+            "resolution": self.gt.resolution})
+        self._guard(writer.add_attachment, "scene.json", "application/json", self.spec.to_json().encode(), 0)
+        self._guard(writer.add_attachment, "config.toml", "application/toml", config_to_toml(cfg).encode(), 0)
+        self._guard(writer.add_attachment, "ground_truth_map.png", "image/png", _png(self.gt), 0)
+        static = [Transform("base_link", "camera_color_optical_frame",
+                            base_to_camera_optical(cfg.camera.mount_height)),
+                  # the known start pose: how evaluation aligns the SLAM map to the ground truth
+                  Transform("world", "map", se2_to_matrix(*start))]
+        self._guard(writer.write, "/tf_static", static, 0)
+        self._guard(writer.write, "/ground_truth/map", self.gt, 0, frame_id="world")
+        return writer
+
+    def _log_tick(self, writer, t_ns, rgb, depth, out, decision, world: World) -> None:
+        from replay.log.messages import Marker, Odometry, Path as PathMsg, Pose, SlamStatus, Transform
+        cfg = self.cfg
+        w = writer.write
+        try:
+            w("/camera/color/image_raw", rgb, t_ns)
+            w("/camera/depth/image_raw", depth, t_ns)
+            w("/camera/color/camera_info", world.camera, t_ns)
+            w("/tf", [Transform("map", "odom", out.map_to_odom), Transform("odom", "base_link", out.odom_pose)],
+              t_ns)
+            w("/cmd_vel", _twist_of(decision.action, cfg), t_ns)
+            w("/slam/odom", Odometry(matrix=out.pose), t_ns)
+            w("/slam/status", SlamStatus(state=int(out.state), fitness=float(out.fitness),
+                                         inlier_rmse=float(out.inlier_rmse), n_keyframes=int(out.n_keyframes),
+                                         n_loop_closures=int(out.n_loop_closures), n_losses=int(out.n_losses)),
+              t_ns)
+            if out.grid is not None:
+                w("/slam/map", out.grid, t_ns)
+            if decision.frontiers is not None:
+                markers = [Marker(ns="frontiers", id=i, points=np.asarray(f.points, dtype=float).reshape(-1, 2),
+                                  scale=0.05, color=(0.0, 0.4, 1.0, 1.0)) for i, f in enumerate(decision.frontiers)]
+                w("/explore/frontiers", markers, t_ns)
+                if decision.goal is not None:
+                    w("/explore/goal", Pose(matrix=se2_to_matrix(decision.goal[0], decision.goal[1], 0.0)), t_ns)
+            if decision.path is not None:
+                w("/plan", PathMsg(points=np.asarray(decision.path, dtype=float).reshape(-1, 2)), t_ns)
+            w("/ground_truth/pose", Pose(matrix=se2_to_matrix(*world.pose), frame_id="world"), t_ns,
+              frame_id="world")
+        except OSError as err:
+            raise SessionError(f"cannot write the log: {err.strerror or err}") from err

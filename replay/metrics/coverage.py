@@ -1,0 +1,26 @@
+"""Coverage as the paper defines it (section "Experimental setup").
+
+``C_abs`` is the area of SLAM-map cells that are known (value >= 0); ``C_rel`` is
+that over the area of known ground-truth cells.  A scene counts as finished once
+``C_rel`` reaches 95 %.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from replay.grid import OccupancyGrid
+
+CHECKPOINTS_S = (15, 30, 45, 60, 75, 90, 120, 150, 180, 210, 240)
+FINISHED_AT = 0.95
+
+
+def coverage_abs(grid: OccupancyGrid) -> float:
+    """m² of known (free or occupied) cells of a SLAM map."""
+    return float(np.count_nonzero(grid.data >= 0)) * grid.resolution ** 2
+
+
+def coverage_rel(grid: OccupancyGrid, ground_truth: OccupancyGrid) -> float:
+    """Known SLAM-map area over known ground-truth area."""
+    gt = ground_truth.known_area_m2()
+    return coverage_abs(grid) / gt if gt > 0 else 0.0

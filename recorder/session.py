@@ -10,20 +10,16 @@ and is never an input to SLAM or the agent.
 from __future__ import annotations
 
 import math
-import platform
 import time
 from dataclasses import dataclass, field
-from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Callable
 
-import cv2
 import numpy as np
 
 from recorder.agent.actions import Action
 from recorder.config import Config, config_to_toml
 from recorder.sim.gtmap import ground_truth_map
-from recorder.sim.render import grid_to_image
 from recorder.sim.scene import SceneSpec
 from recorder.sim.suites import load_scene
 from recorder.sim.world import World, world_from_config
@@ -64,18 +60,6 @@ class SessionResult:
                 f"exploration {state}")
 
 
-def package_versions() -> dict[str, str]:
-    """Versions of the packages that shape a log's content."""
-    out = {"python": platform.python_version()}
-    for name in ("vslam-explore", "numpy", "scipy", "opencv-python-headless", "open3d", "pybullet",
-                 "mcap", "rosbags", "torch"):
-        try:
-            out[name] = importlib_metadata.version(name)
-        except importlib_metadata.PackageNotFoundError:
-            out[name] = "absent"
-    return out
-
-
 def jittered_start(world: World, spec: SceneSpec, cfg: Config, seed: int) -> tuple[float, float, float]:
     """The start pose for a repeat: the scene's start moved by a seeded jitter.
 
@@ -102,11 +86,6 @@ def _twist_of(action: Action, cfg: Config):
         w = math.radians(cfg.robot.turn_speed_deg)
         return Twist(linear_x=0.0, angular_z=w if action == Action.LEFT else -w)
     return Twist()
-
-
-def _png(grid: OccupancyGrid) -> bytes:
-    ok, buf = cv2.imencode(".png", grid_to_image(grid, scale=1))
-    return buf.tobytes()
 
 
 class Session:
@@ -241,6 +220,7 @@ class Session:
     def _open_log(self, out_path, world: World, start):
         from replay.log import LogWriter
         from replay.log.messages import Transform
+        from replay.log.metadata import grid_png, package_versions
 
         cfg = self.cfg
         path = Path(out_path)
@@ -261,7 +241,7 @@ class Session:
             "resolution": self.gt.resolution})
         self._guard(writer.add_attachment, "scene.json", "application/json", self.spec.to_json().encode(), 0)
         self._guard(writer.add_attachment, "config.toml", "application/toml", config_to_toml(cfg).encode(), 0)
-        self._guard(writer.add_attachment, "ground_truth_map.png", "image/png", _png(self.gt), 0)
+        self._guard(writer.add_attachment, "ground_truth_map.png", "image/png", grid_png(self.gt), 0)
         static = [Transform("base_link", "camera_color_optical_frame",
                             base_to_camera_optical(cfg.camera.mount_height)),
                   # the known start pose: how evaluation aligns the SLAM map to the ground truth

@@ -39,3 +39,29 @@ def resample_to(grid: OccupancyGrid, T_target_grid: np.ndarray, target: Occupanc
     out = np.full((h, w), UNKNOWN, dtype=np.int8)
     out[ok] = grid.data[row[ok], col[ok]]
     return out
+
+
+def agreement(aligned: np.ndarray, gt: OccupancyGrid, tolerance_cells: int = 1) -> dict[str, float]:
+    """Drift-aware comparison of an aligned SLAM map with the ground truth.
+
+    A known SLAM cell agrees when its label matches the ground truth within
+    ``tolerance_cells`` (an occupied cell agrees if a ground-truth obstacle lies that
+    close; a free cell agrees if ground truth has free space that close), so one cell
+    of discretisation does not count as drift.
+
+    Returns:
+        ``coverage_aligned``: agreeing cells over ground-truth known cells;
+        ``map_iou``: agreeing cells over cells known in either map.
+    """
+    from scipy import ndimage
+
+    g = gt.data
+    k = np.ones((2 * tolerance_cells + 1,) * 2, dtype=bool)
+    gt_free_near = ndimage.binary_dilation(g == 0, structure=k)
+    gt_occ_near = ndimage.binary_dilation(g == 100, structure=k)
+    agree = ((aligned == 0) & gt_free_near & (g >= 0)) | ((aligned == 100) & gt_occ_near)
+    gt_known = np.count_nonzero(g >= 0)
+    union = np.count_nonzero((g >= 0) | (aligned >= 0))
+    n_agree = int(np.count_nonzero(agree))
+    return {"coverage_aligned": n_agree / gt_known if gt_known else 0.0,
+            "map_iou": n_agree / union if union else 0.0}

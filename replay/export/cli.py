@@ -1,0 +1,28 @@
+"""``vslam-replay export``: a log as a ROS 1 or ROS 2 bag."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the export subcommand."""
+    p = sub.add_parser("export", help="convert a log to a ROS 1 bag or a ROS 2 bag directory")
+    p.add_argument("log", metavar="LOG", help="an MCAP session log")
+    p.add_argument("--to", required=True, choices=("ros1", "ros2"), help="bag format")
+    p.add_argument("-o", "--output", required=True, metavar="OUT",
+                   help="a .bag file (ros1) or a bag directory (ros2)")
+    p.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3",
+                   help="ROS 2 storage plugin (default sqlite3)")
+    p.add_argument("--compress", action="store_true", help="lz4 chunks (ros1), zstd file (ros2)")
+    p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
+    p.set_defaults(func=cmd_export)
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from replay.export.rosbag import export_log
+
+    counts = export_log(args.log, args.output, to=args.to, storage=args.storage,
+                        force=args.force, compress=args.compress)
+    print(f"{args.output}: {sum(counts.values())} messages on {len(counts)} topics ({args.to})")
+    return 0

@@ -1,0 +1,105 @@
+"""``vslam-replay info`` and ``vslam-replay recover``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the info and recover subcommands."""
+    p = sub.add_parser("info", help="what a log holds: topics, counts, rates, metadata, completeness")
+    p.add_argument("log", metavar="LOG", help="an MCAP session log")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-verify", action="store_true",
+                   help="trust a complete file's summary instead of checking every chunk")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("recover", help="write a complete, indexed log from an unfinished one")
+    p.add_argument("log", metavar="LOG", help="an MCAP session log")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help="the recovered log")
+    p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
+    p.add_argument("--skip-corrupt", action="store_true",
+                   help="leave out chunks that fail their CRC instead of stopping")
+    p.set_defaults(func=cmd_recover)
+
+
+def log_info(path: str, verify: bool = True) -> dict[str, Any]:
+    """The facts ``info`` shows, as a JSON-ready dict.
+
+    Keys: path, complete, duration_s, start_s, end_s, messages, topics
+    {topic: {type, count, rate_hz}}, metadata {name: {key: value}}, attachments
+    {name: {media_type, bytes}}, library; with verify, chunks and truncated_bytes.
+
+    Raises:
+        LogError: unreadable, not MCAP, wrong profile, corrupt chunk.
+    """
+    from replay.log.reader import LogReader
+
+    with LogReader(path) as r:
+        report = r.scan() if (verify or not r.complete) else None
+        topics = report.topics if report is not None else r.topics
+        if report is not None and report.start_ns is not None:
+            start, end = report.start_ns, report.end_ns or 0
+        else:
+            start, end = r.start_ns, r.end_ns
+        dur = (end - start) / 1e9
+        info: dict[str, Any] = {
+            "path": str(r.path), "complete": r.complete, "duration_s": dur,
+            "start_s": start / 1e9, "end_s": end / 1e9,
+            "messages": sum(t.count for t in topics.values()),
+            "topics": {name: {"type": t.msgtype, "count": t.count,
+                              "rate_hz": (t.count - 1) / dur if dur > 0 and t.count > 1 else 0.0}
+                       for name, t in sorted(topics.items())},
+            "metadata": r.metadata(),
+            "attachments": {a.name: {"media_type": a.media_type, "bytes": len(a.data)}
+                            for a in r.attachments().values()},
+            "library": r.header.library,
+        }
+        if report is not None:
+            info["chunks"] = report.chunks
+            info["truncated_bytes"] = report.bytes_lost
+    return info
+
+
+def _short(v: str, width: int = 60) -> str:
+    v = v.replace("\n", " ")
+    return v if len(v) <= width else v[: width - 1] + "…"
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    info = log_info(args.log, verify=not args.no_verify)
+    if args.json:
+        print(json.dumps(info, sort_keys=True))
+        return 0
+    state = "complete" if info["complete"] else "INCOMPLETE (no summary; run `vslam-replay recover`)"
+    print(f"log:       {info['path']}  [{state}]")
+    print(f"duration:  {info['duration_s']:.3f} s ({info['start_s']:.3f}–{info['end_s']:.3f} s), "
+          f"{info['messages']} messages")
+    if info.get("truncated_bytes"):
+        print(f"torn tail: {info['truncated_bytes']} bytes")
+    width = max([len(t) for t in info["topics"]] + [5])
+    print("topics:")
+    for name, t in info["topics"].items():
+        print(f"  {name:<{width}}  {t['count']:>7}  {t['rate_hz']:>7.2f} Hz  {t['type']}")
+    if info["metadata"]:
+        print("metadata:")
+        for name, data in info["metadata"].items():
+            if name == "rosbag2":
+                continue
+            for k, v in data.items():
+                print(f"  {name}.{k} = {_short(v)}")
+    if info["attachments"]:
+        print("attachments:")
+        for name, a in info["attachments"].items():
+            print(f"  {name}  {a['media_type']}  {a['bytes']} bytes")
+    return 0
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    from replay.log.recover import recover
+
+    report = recover(args.log, args.output, force=args.force, skip_corrupt=args.skip_corrupt)
+    print(f"{args.output}: {report.describe()}")
+    return 0

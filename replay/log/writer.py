@@ -1,0 +1,244 @@
+"""LogWriter: one session → one MCAP file (profile ros2, cdr messages, ros2msg schemas)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from types import TracebackType
+from typing import Any, BinaryIO, Mapping
+
+from mcap.writer import CompressionType, Writer as McapWriter
+
+from replay.log import types as T
+from replay.log.errors import LogError
+from replay.log.messages import msgtype_of, to_ros
+
+# A fixed library string: the bytes of a log do not depend on the mcap
+# package's version string, only on this format's version.
+LIBRARY = "vslam-explore-log/1"
+
+
+class LogWriter:
+    """Writes messages, metadata and attachments to one MCAP file.
+
+    Chunks are zstd-compressed and closed (and flushed to the OS) whenever
+    ``chunk_seconds`` of log time have passed since the chunk's first message
+    or it holds ``chunk_bytes`` of messages, so a killed writer loses at most
+    about ``chunk_seconds`` of log. No wall-clock value enters the file: the same
+    calls give the same bytes.
+
+    Usage::
+
+        with LogWriter("session.mcap") as log:
+            log.add_metadata("seeds", {"scene": "7"})
+            log.write("/camera/color/image_raw", rgb, t_ns)    # numpy (H,W,3) uint8
+            log.write("/slam/status", SlamStatus(...), t_ns)
+    """
+
+    def __init__(self, path: str | os.PathLike[str] | BinaryIO, *, chunk_seconds: float = 1.0,
+                 chunk_bytes: int = 1 << 20, compression: str = "zstd") -> None:
+        """Open ``path`` (truncating it) or write to a binary stream.
+
+        Args:
+            path: output file, or an open binary stream (not closed by the writer).
+            chunk_seconds: the longest stretch of log time one chunk may hold.
+            chunk_bytes: close a chunk once its messages reach this many bytes.
+            compression: "zstd", "lz4" or "none".
+
+        Raises:
+            LogError: the file cannot be created, or an unknown compression.
+        """
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                "none": CompressionType.NONE}.get(compression)
+        if comp is None:
+            raise LogError(f"unknown compression {compression!r}: valid are zstd, lz4, none")
+        if isinstance(path, (str, os.PathLike)):
+            self.path: Path | None = Path(path)
+            try:
+                self._stream: BinaryIO = open(self.path, "wb")
+            except OSError as err:
+                raise LogError(f"cannot create {self.path}: {err.strerror}") from err
+            self._owns_stream = True
+        else:
+            self.path, self._stream, self._owns_stream = None, path, False
+        self._chunk_ns = int(round(chunk_seconds * 1e9))
+        self._chunk_bytes = chunk_bytes
+        # Chunks are closed here, never by size inside mcap, so that the time rule holds.
+        self._mcap = McapWriter(self._stream, chunk_size=1 << 62, compression=comp)
+        self._mcap.start(profile=T.PROFILE, library=LIBRARY)
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, tuple[int, str]] = {}  # topic → (channel id, msgtype)
+        self._counts: dict[str, int] = {}
+        self._chunk_start: int | None = None
+        self._chunk_fill = 0
+        self._first_ns: int | None = None
+        self._last_ns = 0
+        self._closed = False
+
+    # --- channels --------------------------------------------------------------------
+
+    def register(self, topic: str, msgtype: str | None = None, *, latched: bool | None = None,
+                 schema: tuple[str, bytes] | None = None,
+                 channel_metadata: Mapping[str, str] | None = None) -> int:
+        """Declare a topic (done implicitly by the first :meth:`write`); returns its channel id.
+
+        Args:
+            topic: the topic name.
+            msgtype: its ROS 2 type; default from the topic table.
+            latched: transient-local QoS; default from the topic table.
+            schema: (encoding, data) to store instead of the typestore's ros2msg text
+                (used when copying channels of another log).
+            channel_metadata: channel metadata instead of rosbag2's QoS record.
+
+        Raises:
+            LogError: an unknown topic without a type, or a type the typestore lacks.
+        """
+        if topic in self._channels:
+            return self._channels[topic][0]
+        spec = T.TOPICS.get(topic)
+        msgtype = msgtype or (spec.msgtype if spec else None)
+        if msgtype is None:
+            raise LogError(f"topic {topic!r} is not in the topic table: give its message type")
+        if schema is None and msgtype not in T.typestore().types:
+            raise LogError(f"unknown message type {msgtype!r}")
+        if msgtype not in self._schemas:
+            enc, data = schema or (T.SCHEMA_ENCODING, T.schema_text(msgtype).encode())
+            self._schemas[msgtype] = self._mcap.register_schema(msgtype, enc, data)
+        if channel_metadata is None:
+            lat = latched if latched is not None else bool(spec and spec.latched)
+            channel_metadata = {"offered_qos_profiles": T.qos_profiles(lat)}
+        cid = self._mcap.register_channel(topic, T.MESSAGE_ENCODING, self._schemas[msgtype],
+                                          dict(channel_metadata))
+        self._channels[topic] = (cid, msgtype)
+        self._counts[topic] = 0
+        return cid
+
+    # --- messages --------------------------------------------------------------------
+
+    def write(self, topic: str, value: Any, log_time_ns: int, *, frame_id: str | None = None) -> None:
+        """Encode a value (or a ROS message object) and append it to ``topic``.
+
+        Args:
+            topic: the topic; registered on first use (type from the topic table,
+                else from the value).
+            value: a plain value a codec knows (numpy image, PinholeCamera,
+                OccupancyGrid, Twist, Pose, ...) or a rosbags message object.
+            log_time_ns: session time in nanoseconds; also the header stamp.
+            frame_id: header frame; default from the topic table.
+
+        Raises:
+            LogError: time runs backwards, or the value does not fit the topic.
+        """
+        if topic not in self._channels:
+            spec = T.TOPICS.get(topic)
+            self.register(topic, spec.msgtype if spec else msgtype_of(value))
+        msgtype = self._channels[topic][1]
+        if frame_id is None:
+            spec = T.TOPICS.get(topic)
+            frame_id = spec.frame_id if spec else ""
+        msg = to_ros(value, msgtype, log_time_ns, frame_id)
+        self.write_raw(topic, bytes(T.typestore().serialize_cdr(msg, msgtype)), log_time_ns)
+
+    def write_raw(self, topic: str, data: bytes, log_time_ns: int) -> None:
+        """Append already CDR-encoded bytes to a registered topic.
+
+        Raises:
+            LogError: an unregistered topic, a closed writer, or time running backwards.
+        """
+        if self._closed:
+            raise LogError("the log writer is closed")
+        entry = self._channels.get(topic)
+        if entry is None:
+            raise LogError(f"topic {topic!r} is not registered")
+        t = int(log_time_ns)
+        if t < self._last_ns:
+            raise LogError(f"log time runs backwards on {topic}: {t} ns after {self._last_ns} ns")
+        if self._chunk_start is not None and (t - self._chunk_start >= self._chunk_ns
+                                              or self._chunk_fill >= self._chunk_bytes):
+            self.flush()
+        if self._chunk_start is None:
+            self._chunk_start = t
+        if self._first_ns is None:
+            self._first_ns = t
+        self._last_ns = t
+        self._mcap.add_message(entry[0], log_time=t, data=data, publish_time=t,
+                               sequence=self._counts[topic])
+        self._counts[topic] += 1
+        self._chunk_fill += len(data)
+
+    def flush(self) -> None:
+        """Close the open chunk and flush it to the operating system."""
+        if self._chunk_start is not None:
+            self._mcap.flush()
+            self._chunk_start, self._chunk_fill = None, 0
+
+    # --- metadata and attachments ----------------------------------------------------
+
+    def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
+        """Write a Metadata record; values that are not strings are stored as JSON.
+
+        Args:
+            name: record name, e.g. "scene", "seeds", "config", "versions".
+            data: string keys; string values as they are, others as JSON text.
+        """
+        self.flush()
+        self._mcap.add_metadata(name, {str(k): v if isinstance(v, str) else
+                                       json.dumps(v, sort_keys=True) for k, v in data.items()})
+
+    def add_attachment(self, name: str, media_type: str, data: bytes, log_time_ns: int | None = None) -> None:
+        """Attach a file (scene JSON, config TOML, ground-truth map PNG).
+
+        Args:
+            name: file name, e.g. "scene.json".
+            media_type: e.g. "application/json", "application/toml", "image/png".
+            data: the file's bytes.
+            log_time_ns: when it was recorded; default the last message time.
+        """
+        self.flush()
+        t = self._last_ns if log_time_ns is None else int(log_time_ns)
+        self._mcap.add_attachment(create_time=t, log_time=t, name=name, media_type=media_type,
+                                  data=bytes(data))
+
+    # --- closing ---------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Write the rosbag2 metadata record and the summary, then close the file."""
+        if self._closed:
+            return
+        from replay.log.metadata import rosbag2_metadata
+        self.flush()
+        topics = [(topic, msgtype, self._counts[topic]) for topic, (_, msgtype) in self._channels.items()]
+        self._mcap.add_metadata("rosbag2", {"serialized_metadata": rosbag2_metadata(
+            topics, self._first_ns or 0, self._last_ns)})
+        self._mcap.finish()
+        self._closed = True
+        if self._owns_stream:
+            self._stream.close()
+
+    def abort(self) -> None:
+        """Close the file without a summary (as a killed writer would leave it)."""
+        if not self._closed:
+            self._closed = True
+            self.flush()
+            if self._owns_stream:
+                self._stream.close()
+
+    @property
+    def message_counts(self) -> dict[str, int]:
+        """Messages written so far, per topic."""
+        return dict(self._counts)
+
+    def __enter__(self) -> LogWriter:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        # A session that dies of an exception still gets a complete, indexed file
+        # of what it wrote; only a failing close leaves it unfinished.
+        try:
+            self.close()
+        except Exception:
+            self.abort()
+            if exc_type is None:
+                raise

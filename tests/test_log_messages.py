@@ -1,0 +1,123 @@
+"""Every message type of the log round-trips through CDR, and other tools decode it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from hypothesis.extra import numpy as hnp
+
+from log_samples import CAMERA, sample_values, write_sample
+from replay.grid import OccupancyGrid
+from replay.log import LogReader, typestore
+from replay.log.messages import from_ros, image_encoding, msgtype_of, to_ros
+
+
+def roundtrip(value: object, msgtype: str | None = None) -> object:
+    msgtype = msgtype or msgtype_of(value)
+    store = typestore()
+    raw = store.serialize_cdr(to_ros(value, msgtype, 1_500_000_000, "frame"), msgtype)
+    return from_ros(store.deserialize_cdr(raw, msgtype), msgtype)
+
+
+def assert_same(a: object, b: object) -> None:
+    if isinstance(a, np.ndarray):
+        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape
+        assert a.tobytes() == b.tobytes()
+    elif isinstance(a, list):
+        assert len(a) == len(b)
+        for x, y in zip(a, b):
+            assert_same(x, y)
+    elif hasattr(a, "__dataclass_fields__"):
+        assert type(a) is type(b)
+        for name in a.__dataclass_fields__:
+            x, y = getattr(a, name), getattr(b, name)
+            if isinstance(x, np.ndarray) and x.dtype.kind == "f":
+                np.testing.assert_allclose(y, x, atol=1e-12)
+            elif isinstance(x, float):
+                assert y == pytest.approx(x, abs=1e-12)
+            else:
+                assert_same(x, y)
+    else:
+        assert a == b
+
+
+@pytest.mark.parametrize("topic", list(sample_values(0, np.random.default_rng(0))))
+def test_every_topic_value_roundtrips_through_cdr(topic: str) -> None:
+    value = sample_values(3, np.random.default_rng(1))[topic]
+    assert_same(value, roundtrip(value))
+
+
+@settings(max_examples=25, deadline=None)
+@given(hnp.arrays(st.sampled_from([np.uint8, np.float32, np.uint16]),
+                  st.tuples(st.integers(1, 9), st.integers(1, 9))))
+def test_images_roundtrip_bit_for_bit(img: np.ndarray) -> None:
+    # float32 NaN and -0.0 included: depth must reach replay exactly as SLAM saw it
+    if img.dtype == np.uint8:
+        img = np.stack([img] * 3, axis=-1)
+    back = roundtrip(img)
+    assert back.dtype == img.dtype and back.shape == img.shape and back.tobytes() == img.tobytes()
+
+
+def test_image_encodings_follow_ros_names() -> None:
+    assert image_encoding(np.zeros((2, 2, 3), np.uint8)) == "rgb8"
+    assert image_encoding(np.zeros((2, 2), np.float32)) == "32FC1"
+    assert image_encoding(np.zeros((2, 2), np.uint16)) == "16UC1"
+
+
+def test_camera_info_carries_the_pinhole_model() -> None:
+    assert roundtrip(CAMERA) == CAMERA
+
+
+def test_occupancy_grid_keeps_rows_along_y() -> None:
+    data = np.array([[0, 100, -1], [100, 0, 0]], np.int8)
+    back = roundtrip(OccupancyGrid(data, 0.05, (1.0, -2.0)))
+    assert back.data.tolist() == data.tolist() and back.origin == (1.0, -2.0) and back.resolution == 0.05
+
+
+def _rosbags_messages(path: Path) -> list[tuple[str, object]]:
+    from rosbags.highlevel import AnyReader
+    with AnyReader([path]) as reader:
+        return [(c.topic, reader.deserialize(raw, c.msgtype)) for c, _, raw in reader.messages()]
+
+
+def test_log_opens_with_rosbags_anyreader_and_every_message_decodes(tmp_path: Path) -> None:
+    path = tmp_path / "session.mcap"
+    written = write_sample(path, frames=5, extra_depth_16=True)
+    msgs = _rosbags_messages(path)
+    assert len(msgs) == sum(len(v) for v in written.values())
+    status = [m for t, m in msgs if t == "/slam/status"]
+    assert status[1].__msgtype__ == "vslam_explore_msgs/msg/SlamStatus" and status[1].state == 1
+
+
+def test_log_decodes_with_mcap_ros2_decoder(tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    path = tmp_path / "session.mcap"
+    written = write_sample(path, frames=5)
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        decoded = [(c.topic, schema.encoding, m) for schema, c, _, m in reader.iter_decoded_messages()]
+    assert len(decoded) == sum(len(v) for v in written.values())
+    assert {enc for _, enc, _ in decoded} == {"ros2msg"}
+    depth = next(m for t, _, m in decoded if t == "/camera/depth/image_raw")
+    assert depth.encoding == "32FC1" and depth.width == 32
+    status = [m for t, _, m in decoded if t == "/slam/status"]
+    assert status[0].state == 2 and status[4].n_keyframes == 1
+
+
+def test_reader_gives_back_the_written_values(tmp_path: Path) -> None:
+    path = tmp_path / "session.mcap"
+    written = write_sample(path, frames=4, extra_depth_16=True)
+    with LogReader(path) as log:
+        got: dict[str, list[tuple[int, object]]] = {}
+        for m in log.messages():
+            got.setdefault(m.topic, []).append((m.log_time_ns, m.value))
+    for topic, items in written.items():
+        assert [t for t, _ in got[topic]] == [t for t, _ in items]
+        if topic != "/tf_static":
+            for (_, a), (_, b) in zip(items, got[topic]):
+                assert_same(a, b)

@@ -28,6 +28,10 @@ class ExploreConfig:
                                range=(0.1, None))
     bump_min_motion: float = param(0.05, "bump: SLAM motion below this over the window (m) is a bump",
                                    range=(0.0, None))
+    bump_ahead: float = param(0.25, "bump: the marked point lies this far ahead of the robot's centre (m)",
+                              range=(0.0, 2.0))
+    blacklist_radius: float = param(0.25, "frontiers whose centroid is this close to a blacklisted goal "
+                                    "are skipped (m; explore_lite: 5 cells)", range=(0.0, None))
 
 
 @dataclass
@@ -39,6 +43,9 @@ class PlannerConfig:
     unknown_cost: float = param(2.0, "cost multiplier for travelling through unknown cells",
                                 range=(1.0, None))
     robot_radius: float = param(0.2, "obstacles are inflated by this radius (m)", range=(0.0, 2.0))
+    heuristic_weight: float = param(0.98, "Theta* heuristic = this × grid distance to goal; "
+                                    "1 is fastest, 1/1.0824 never overestimates a straight line",
+                                    range=(0.5, 1.0))
 
 
 @dataclass

@@ -1,0 +1,68 @@
+"""The paper's bump detector: forward commanded, no forward motion in SLAM → an obstacle ahead.
+
+It reads only the commanded actions and the SLAM pose (never the simulator), so it
+finds obstacles the camera cannot see (a low box in front of a tall robot).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+from recorder.agent.actions import Action
+
+
+class BumpDetector:
+    """Marks a point ahead of the robot when forward has made no progress for ``window`` seconds.
+
+    Args:
+        window: how long forward must have been commanded without motion (s).
+        min_motion: SLAM displacement below this over the window is a bump (m).
+        ahead: distance from the robot's centre to the marked point (m); just past the body.
+    """
+
+    def __init__(self, window: float = 1.0, min_motion: float = 0.05, ahead: float = 0.25):
+        self.window = float(window)
+        self.min_motion = float(min_motion)
+        self.ahead = float(ahead)
+        self.marks: list[tuple[float, float]] = []   # world (x, y), kept for the whole session
+        self._hist: deque[tuple[float, float, float]] = deque()  # (t, x, y) since forward began
+        self._prev: tuple[float, float, float] | None = None
+
+    def reset(self) -> None:
+        """Forget the motion history (marks are kept)."""
+        self._hist.clear()
+        self._prev = None
+
+    def step(self, t: float, commanded: Action, pose: tuple[float, float, float],
+             tracking_ok: bool = True) -> tuple[float, float] | None:
+        """Feed one control step.
+
+        Args:
+            t: time of ``pose`` (s).
+            commanded: the action that was commanded over the interval ending at ``t``.
+            pose: SLAM pose (x, y, yaw) at ``t``.
+            tracking_ok: whether SLAM tracks; a frozen pose while lost is no evidence.
+
+        Returns:
+            The new mark (world x, y) when a bump is detected now, else None.
+        """
+        x, y, yaw = pose
+        prev, self._prev = self._prev, (t, x, y)
+        if not tracking_ok or commanded != Action.FORWARD:
+            self._hist.clear()
+            return None
+        if not self._hist and prev is not None:
+            self._hist.append(prev)  # where the robot was when this forward run was commanded
+        self._hist.append((t, x, y))
+        cut = t - self.window + 1e-6
+        while len(self._hist) > 1 and self._hist[1][0] <= cut:
+            self._hist.popleft()
+        t0, x0, y0 = self._hist[0]
+        if t0 > cut or math.hypot(x - x0, y - y0) >= self.min_motion:
+            return None
+        mark = (x + self.ahead * math.cos(yaw), y + self.ahead * math.sin(yaw))
+        self.marks.append(mark)
+        self._hist.clear()
+        self._hist.append((t, x, y))  # the next bump needs another full window
+        return mark

@@ -1,0 +1,203 @@
+"""The exploration agent: SLAM map + SLAM pose + tracking state → one action per control step.
+
+Ties the pieces together at the paper's rates: bump detection and following every
+control step (10 Hz), replanning at ``planner.frequency`` (5 Hz), frontier
+re-evaluation at ``explore.planner_frequency`` (1 Hz).  Time is an argument; nothing
+here reads a clock or draws a random number, so a replay reproduces every decision.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from recorder.agent.actions import Action
+from recorder.agent.bump import BumpDetector
+from recorder.agent.config import ExploreConfig, FollowerConfig, PlannerConfig
+from recorder.agent.follower import PathFollower
+from recorder.agent.frontiers import Frontier, find_frontiers, frontier_cost
+from recorder.agent.mapproc import clear_disk, expand, stamp_occupied
+from recorder.agent.planner import Plan, PlanningMap, make_planner
+from replay.grid import OccupancyGrid
+
+_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class ScoredFrontier:
+    """A frontier with the cost it was ranked by (``inf``: no path; None: not evaluated,
+    because its straight-line lower bound could not beat the best)."""
+
+    frontier: Frontier
+    cost: float | None
+
+
+class Explorer:
+    """explore_lite with the paper's enhancements, Theta* and the path follower.
+
+    Args:
+        explore: exploration configuration (a variant preset).
+        planner: planner configuration.
+        follower: follower configuration.
+        turn_rate: the robot's turning speed (rad/s), for the follower's open-loop turns.
+
+    After each :meth:`step` these attributes describe the agent for logging:
+    ``goal`` (x, y) or None, ``frontiers`` (list of :class:`ScoredFrontier`),
+    ``path`` (world points, robot → goal), ``plan`` (the last :class:`Plan`),
+    ``map`` (the exploration map the planner saw), ``bump_marks``, ``blacklist``,
+    ``finished`` (the last evaluation found nothing to explore) and ``mode``.
+    """
+
+    def __init__(self, explore: ExploreConfig | None = None, planner: PlannerConfig | None = None,
+                 follower: FollowerConfig | None = None, turn_rate: float = math.radians(30.0)):
+        self.cfg = explore or ExploreConfig()
+        self.pcfg = planner or PlannerConfig()
+        self.planner = make_planner(self.pcfg)
+        self.follower = PathFollower(follower, turn_rate)
+        self.bump = BumpDetector(self.cfg.bump_window, self.cfg.bump_min_motion, self.cfg.bump_ahead)
+        self.goal: tuple[float, float] | None = None
+        self.frontiers: list[ScoredFrontier] = []
+        self.path: list[tuple[float, float]] = []
+        self.plan: Plan = Plan.none("not planned yet")
+        self.map: OccupancyGrid | None = None
+        self.blacklist: list[tuple[float, float]] = []
+        self.finished = False
+        self._raw: OccupancyGrid | None = None
+        self._pmap: PlanningMap | None = None
+        self._last_action = Action.STAY
+        self._next_eval = -math.inf
+        self._next_plan = -math.inf
+        self._progress_t = 0.0
+        self._progress_d = math.inf
+
+    @property
+    def bump_marks(self) -> list[tuple[float, float]]:
+        return self.bump.marks
+
+    @property
+    def mode(self) -> str:
+        return self.follower.mode
+
+    # -- the loop ------------------------------------------------------------------
+    def step(self, grid: OccupancyGrid | None, pose: tuple[float, float, float],
+             tracking_ok: bool, t: float) -> Action:
+        """One control step.
+
+        Args:
+            grid: the latest SLAM map (pass the same object until SLAM publishes a new one;
+                a new object triggers post-processing); None before the first map.
+            pose: SLAM pose (x, y, yaw) in the map frame.
+            tracking_ok: SLAM tracking state.
+            t: session time (s).
+
+        Returns:
+            The action for the next control interval.
+        """
+        dirty = False
+        if self.cfg.bump and self.bump.step(t, self._last_action, pose, tracking_ok) is not None:
+            dirty = True
+        if grid is not None and (grid is not self._raw or dirty):
+            self._raw = grid
+            self._rebuild()
+            self._next_plan = -math.inf
+        if self.map is not None and tracking_ok:
+            if t >= self._next_eval - _EPS:
+                self._evaluate(pose, t)
+            elif t >= self._next_plan - _EPS:
+                self._replan(pose, t)
+        action = self.follower.step(t, pose, tracking_ok, self.path)
+        if self.follower.arrived and self.follower.mode == "follow":
+            self._next_eval = -math.inf  # goal reached: choose the next frontier now
+            self.goal, self.path = None, []
+        self._last_action = action
+        return action
+
+    # -- pieces --------------------------------------------------------------------
+    def _rebuild(self) -> None:
+        g = self._raw
+        if self.cfg.bump and self.bump.marks:
+            g = stamp_occupied(g, self.bump.marks)
+        self.map = expand(g) if self.cfg.expand else g
+        self._pmap = PlanningMap(self.map, self.pcfg.robot_radius, self.pcfg.unknown_cost)
+
+    def _blacklisted(self, xy: tuple[float, float]) -> bool:
+        r = self.cfg.blacklist_radius
+        return any(abs(xy[0] - b[0]) < r and abs(xy[1] - b[1]) < r for b in self.blacklist)
+
+    def _plan_to(self, pose, goal) -> Plan:
+        plan = self.planner.plan(self._pmap, pose[:2], goal)
+        if not plan.ok and plan.reason == "start in obstacle":
+            # SLAM put an obstacle under the robot; the footprint cannot be occupied.
+            cleared = clear_disk(self.map, pose[0], pose[1], self.pcfg.robot_radius)
+            self._pmap = PlanningMap(cleared, self.pcfg.robot_radius, self.pcfg.unknown_cost)
+            plan = self.planner.plan(self._pmap, pose[:2], goal)
+        return plan
+
+    def _evaluate(self, pose, t: float) -> None:
+        """Frontier re-evaluation (1 Hz): rank frontiers, pick the goal, plan to it."""
+        self._next_eval = t + 1.0 / self.cfg.planner_frequency
+        found = [f for f in find_frontiers(self.map, pose[:2], self.cfg.min_frontier_size)
+                 if not self._blacklisted(f.centroid)]
+        scored = self._score(found, pose)
+        self.frontiers = scored
+        ranked = sorted((s for s in scored if s.cost is not None and s.cost < math.inf),
+                        key=lambda s: s.cost)  # stable: ties keep the search order
+        self.finished = not found
+        for s in ranked:
+            goal = s.frontier.centroid
+            plan = self._plan_to(pose, goal)
+            if plan.ok:
+                if self._set_goal(goal, pose, t):
+                    self._accept(plan, t)
+                    return
+                continue
+            self.blacklist.append(goal)  # explore_lite: unreachable goals are blacklisted
+        self.goal, self.path, self.plan = None, [], Plan.none("nothing to explore")
+
+    def _score(self, found: list[Frontier], pose) -> list[ScoredFrontier]:
+        cfg = self.cfg
+        if not cfg.use_path_cost:
+            return [ScoredFrontier(f, frontier_cost(f, pose, cfg)) for f in found]
+        # Branch and bound: the straight line is a lower bound of the path, the turn term is >= 0.
+        lb = [cfg.potential_scale * math.dist(pose[:2], f.centroid) - cfg.gain_scale * f.size
+              for f in found]
+        order = sorted(range(len(found)), key=lambda i: lb[i])
+        costs: list[float | None] = [None] * len(found)
+        best = math.inf
+        for i in order:
+            if lb[i] >= best:
+                break
+            plan = self.planner.plan_many(self._pmap, pose[:2], [found[i].centroid])[0]
+            costs[i] = frontier_cost(found[i], pose, cfg, plan.points, plan.length) if plan.ok else math.inf
+            best = min(best, costs[i])
+        return [ScoredFrontier(f, c) for f, c in zip(found, costs)]
+
+    def _set_goal(self, goal, pose, t: float) -> bool:
+        """explore_lite's progress rule: a goal that does not get closer for progress_timeout is
+        blacklisted.  Returns whether ``goal`` is kept."""
+        d = math.dist(pose[:2], goal)
+        same = self.goal is not None and math.dist(self.goal, goal) < self.cfg.blacklist_radius
+        if not same or d < self._progress_d - _EPS:
+            self._progress_t, self._progress_d = t, d
+        if t - self._progress_t > self.cfg.progress_timeout:
+            self.blacklist.append(goal)
+            self.goal = None
+            return False
+        self.goal = goal
+        return True
+
+    def _replan(self, pose, t: float) -> None:
+        """Replanning (5 Hz) to the current goal; an unreachable goal is blacklisted."""
+        if self.goal is None:
+            return
+        plan = self._plan_to(pose, self.goal)
+        if plan.ok:
+            self._accept(plan, t)
+            return
+        self.blacklist.append(self.goal)
+        self.goal, self.path, self.plan = None, [], plan
+        self._next_eval = -math.inf
+
+    def _accept(self, plan: Plan, t: float) -> None:
+        self.plan, self.path = plan, plan.points
+        self._next_plan = t + 1.0 / self.pcfg.frequency

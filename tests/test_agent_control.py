@@ -1,0 +1,155 @@
+"""Bump detector, path follower and the whole explorer on hand-made maps."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from recorder.agent.actions import Action
+from recorder.agent.bump import BumpDetector
+from recorder.agent.config import FollowerConfig, PlannerConfig
+from recorder.agent.explorer import Explorer
+from recorder.agent.follower import PathFollower
+from recorder.config import variant_explore
+from replay.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+
+DT = 0.1
+TURN = math.radians(30.0)
+
+
+# -- bump detector -----------------------------------------------------------------
+def test_bump_marks_the_point_ahead_after_one_second_of_forward_without_motion():
+    b = BumpDetector(window=1.0, min_motion=0.05, ahead=0.25)
+    pose = (1.0, 2.0, math.pi / 2)
+    marks = [b.step(round(k * DT, 6), Action.FORWARD, pose) for k in range(11)]
+    assert marks[:10] == [None] * 10  # the first step only sees the start of the run
+    assert marks[10] == pytest.approx((1.0, 2.25))
+    assert b.marks == [marks[10]]
+
+
+def test_no_bump_while_moving_turning_or_lost():
+    b = BumpDetector()
+    for k in range(30):
+        assert b.step(k * DT, Action.FORWARD, (0.025 * k, 0.0, 0.0)) is None  # 0.25 m/s
+    b = BumpDetector()
+    for k in range(30):
+        assert b.step(k * DT, Action.LEFT, (0.0, 0.0, 0.0)) is None
+    b = BumpDetector()
+    for k in range(30):
+        assert b.step(k * DT, Action.FORWARD, (0.0, 0.0, 0.0), tracking_ok=False) is None
+
+
+def test_a_turn_restarts_the_bump_window():
+    b = BumpDetector()
+    acts = [Action.FORWARD] * 6 + [Action.LEFT] + [Action.FORWARD] * 6
+    assert all(b.step(k * DT, a, (0.0, 0.0, 0.0)) is None for k, a in enumerate(acts))
+
+
+# -- follower ----------------------------------------------------------------------
+def follower(**kw) -> PathFollower:
+    return PathFollower(FollowerConfig(**kw), TURN)
+
+
+def test_follower_turns_toward_the_next_point_the_short_way():
+    f = follower(look_around=False)
+    pose = (0.0, 0.0, 0.0)
+    assert f.step(0.0, pose, True, [(0, 0), (1.0, 0.5)]) == Action.LEFT    # target CCW
+    assert f.step(0.1, pose, True, [(0, 0), (1.0, -0.5)]) == Action.RIGHT  # target CW
+    assert f.step(0.2, pose, True, [(0, 0), (1.0, 0.05)]) == Action.FORWARD  # within 5°
+    assert f.step(0.3, (0, 0, math.radians(179)), True, [(0, 0), (-1.0, -0.1)]) == Action.LEFT
+    assert f.step(0.4, pose, True, [(0, 0), (0.1, 0.0), (0.1, 1.0)]) == Action.LEFT  # first point reached
+
+
+def test_follower_stays_without_a_path_and_at_the_goal():
+    f = follower(look_around=False)
+    assert f.step(0.0, (0, 0, 0), True, []) == Action.STAY
+    assert f.step(0.1, (0, 0, 0), True, None) == Action.STAY
+    assert f.step(0.2, (0, 0, 0), True, [(0, 0), (0.05, 0.0)]) == Action.STAY
+    assert f.arrived
+
+
+def test_look_around_turns_left_a_full_circle_first():
+    f = follower()
+    acts = [f.step(round(k * DT, 6), (0, 0, 0), True, [(0, 0), (1.0, 0.0)]) for k in range(125)]
+    n_left = 360 / 30 / DT  # 120 steps of 3°
+    assert acts[:120] == [Action.LEFT] * int(n_left)
+    assert acts[120:] == [Action.FORWARD] * 5
+
+
+def test_recovery_turns_180_left_goes_forward_turns_180_left_and_repeats_until_tracking():
+    f = follower(look_around=False, recovery_forward=0.5)
+    acts = [f.step(round(k * DT, 6), (0, 0, 0), False, None) for k in range(2 * (60 + 5 + 60) + 3)]
+    cycle = [Action.LEFT] * 60 + [Action.FORWARD] * 5 + [Action.LEFT] * 60
+    assert acts[:125] == cycle
+    assert acts[125:250] == cycle
+    assert f.mode == "recovery"
+    assert f.step(25.3, (0, 0, 0), True, [(0, 0), (1.0, 0.0)]) == Action.FORWARD
+    assert f.mode == "follow"
+
+
+def test_look_around_resumes_after_a_recovery():
+    f = follower()
+    for k in range(10):
+        assert f.step(k * DT, (0, 0, 0), True, None) == Action.LEFT
+    assert f.step(1.0, (0, 0, 0), False, None) == Action.LEFT
+    assert f.mode == "recovery"
+    acts = [f.step(1.1 + k * DT, (0, 0, 0), True, [(0, 0), (1, 0)]) for k in range(115)]
+    assert acts[:110] == [Action.LEFT] * 110 and acts[-1] == Action.FORWARD
+
+
+# -- explorer ----------------------------------------------------------------------
+def corridor_map() -> OccupancyGrid:
+    """A 4 m × 1 m free corridor, 0.05 m cells, open (unknown) at the +x end."""
+    d = np.full((24, 100), UNKNOWN, np.int8)
+    d[2:22, 0:80] = FREE
+    d[0:2, 0:80] = OCCUPIED
+    d[22:24, 0:80] = OCCUPIED
+    d[:, 0:2] = OCCUPIED
+    return OccupancyGrid(d, 0.05, (0.0, 0.0))
+
+
+def test_explorer_picks_the_frontier_plans_and_drives_toward_it():
+    ex = Explorer(variant_explore("orient"), PlannerConfig(),
+                  FollowerConfig(look_around=False), TURN)
+    g = corridor_map()
+    a = ex.step(g, (1.0, 0.6, 0.0), True, 0.0)
+    assert ex.goal is not None and ex.goal[0] > 3.9
+    assert ex.path[0] == (1.0, 0.6) and ex.plan.ok
+    assert len(ex.frontiers) == 1 and ex.frontiers[0].cost is not None
+    assert a == Action.FORWARD
+    assert not ex.finished
+
+
+def test_explorer_with_nothing_to_explore_stays():
+    ex = Explorer(variant_explore("base"), follower=FollowerConfig(look_around=False))
+    d = np.zeros((20, 20), np.int8)
+    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = OCCUPIED
+    a = ex.step(OccupancyGrid(d, 0.05, (0.0, 0.0)), (0.5, 0.5, 0.0), True, 0.0)
+    assert a == Action.STAY and ex.finished and ex.goal is None
+    assert ex.plan.reason == "nothing to explore"
+    assert ex.step(None, (0.5, 0.5, 0.0), True, 0.1) == Action.STAY
+
+
+def test_bump_mark_appears_and_persists_across_map_updates():
+    ex = Explorer(variant_explore("bump"), follower=FollowerConfig(look_around=False))
+    pose = (1.0, 0.6, 0.0)
+    t, acts = 0.0, []
+    for k in range(15):  # the map is replaced every step, the robot never moves
+        acts.append(ex.step(corridor_map(), pose, True, round(k * DT, 6)))
+    assert acts[0] == Action.FORWARD
+    assert len(ex.bump_marks) >= 1
+    mx, my = ex.bump_marks[0]
+    assert mx == pytest.approx(1.25) and my == pytest.approx(0.6)
+    ex.step(corridor_map(), pose, True, 2.0)   # a fresh SLAM map without the obstacle
+    r, c = ex.map.world_to_cell(mx, my)
+    assert ex.map.data[r, c] == OCCUPIED
+
+
+def test_explorer_is_deterministic():
+    def run():
+        ex = Explorer(variant_explore("orient"), follower=FollowerConfig(look_around=True))
+        g = corridor_map()
+        return [ex.step(g, (1.0, 0.6, 0.3), k % 40 != 39, round(k * DT, 6)) for k in range(60)]
+    assert run() == run()

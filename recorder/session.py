@@ -29,6 +29,8 @@ from replay.grid import OccupancyGrid
 from replay.metrics.coverage import coverage_rel
 
 NS = 1_000_000_000
+# replay.slam.Tracking → vslam_explore_msgs/SlamStatus.state
+_STATUS = {"ok": 1, "lost": 2, "relocalised": 3}
 
 
 class SessionError(VslamError):
@@ -137,7 +139,9 @@ class Session:
             world.set_pose(*start)
             slam = Slam(cfg.slam, world.camera, mount_height=cfg.camera.mount_height,
                         depth_source=self.depth_source)
-            agent = Explorer(cfg.explore, cfg.planner, cfg.follower, robot=cfg.robot)
+            agent = Explorer(cfg.explore, cfg.planner, cfg.follower,
+                             turn_rate=math.radians(cfg.robot.turn_speed_deg))
+            logged = {"frontiers": None, "plan": None}
             if write_log:
                 writer = self._open_log(out_path, world, start)
             dt_ns = int(round(NS / cfg.sim.control_rate))
@@ -165,12 +169,12 @@ class Session:
                 t2 = time.perf_counter()
                 if out.grid is not None:
                     grid = out.grid
-                decision = agent.step(t_ns / NS, grid, out.pose2d, out.tracking_ok)
+                action = agent.step(grid, out.pose2d, not out.lost, t_ns / NS)
                 t3 = time.perf_counter()
                 if writer is not None:
-                    self._log_tick(writer, t_ns, rgb, depth, out, decision, world)
+                    self._log_tick(writer, t_ns, rgb, depth, out, action, agent, logged, world)
                 t4 = time.perf_counter()
-                world.step(decision.action)
+                world.step(action)
                 t5 = time.perf_counter()
                 timings["render"] += t1 - t0
                 timings["slam"] += t2 - t1
@@ -180,7 +184,8 @@ class Session:
                 losses = out.n_losses
                 if bar is not None and tick % 10 == 9:
                     bar.update(1.0)
-                if decision.done:
+                # done: no frontier left once the look-around is over and a map exists
+                if grid is not None and agent.finished and agent.mode == "follow" and not out.lost:
                     done = True
                     break
             ticks = tick + 1 if n_ticks and not interrupted else tick
@@ -250,7 +255,7 @@ class Session:
         self._guard(writer.write, "/ground_truth/map", self.gt, 0, frame_id="world")
         return writer
 
-    def _log_tick(self, writer, t_ns, rgb, depth, out, decision, world: World) -> None:
+    def _log_tick(self, writer, t_ns, rgb, depth, out, action, agent, logged: dict, world: World) -> None:
         from replay.log.messages import Marker, Odometry, Path as PathMsg, Pose, SlamStatus, Transform
         cfg = self.cfg
         w = writer.write
@@ -258,24 +263,34 @@ class Session:
             w("/camera/color/image_raw", rgb, t_ns)
             w("/camera/depth/image_raw", depth, t_ns)
             w("/camera/color/camera_info", world.camera, t_ns)
-            w("/tf", [Transform("map", "odom", out.map_to_odom), Transform("odom", "base_link", out.odom_pose)],
-              t_ns)
-            w("/cmd_vel", _twist_of(decision.action, cfg), t_ns)
+            # visual odometry is the only odometry: map→odom stays identity and the SLAM
+            # estimate (loop closures included) is odom→base_link
+            w("/tf", [Transform("map", "odom", np.eye(4)), Transform("odom", "base_link", out.pose)], t_ns)
+            w("/cmd_vel", _twist_of(action, cfg), t_ns)
             w("/slam/odom", Odometry(matrix=out.pose), t_ns)
-            w("/slam/status", SlamStatus(state=int(out.state), fitness=float(out.fitness),
+            w("/slam/status", SlamStatus(state=_STATUS[out.tracking.value], fitness=float(out.fitness),
                                          inlier_rmse=float(out.inlier_rmse), n_keyframes=int(out.n_keyframes),
                                          n_loop_closures=int(out.n_loop_closures), n_losses=int(out.n_losses)),
               t_ns)
             if out.grid is not None:
                 w("/slam/map", out.grid, t_ns)
-            if decision.frontiers is not None:
-                markers = [Marker(ns="frontiers", id=i, points=np.asarray(f.points, dtype=float).reshape(-1, 2),
-                                  scale=0.05, color=(0.0, 0.4, 1.0, 1.0)) for i, f in enumerate(decision.frontiers)]
+            # frontiers and goal at the re-evaluation rate (1 Hz), the plan at the replanning rate (5 Hz)
+            if agent.frontiers is not logged["frontiers"] and agent.map is not None:
+                logged["frontiers"] = agent.frontiers
+                res, org = agent.map.resolution, agent.map.origin
+                markers = []
+                for i, sf in enumerate(agent.frontiers):
+                    cells = np.asarray(sf.frontier.cells, dtype=float).reshape(-1, 2)
+                    pts = np.stack([org[0] + (cells[:, 1] + 0.5) * res, org[1] + (cells[:, 0] + 0.5) * res], axis=1)
+                    markers.append(Marker(ns="frontiers", id=i, points=pts, scale=res, color=(0.0, 0.4, 1.0, 1.0),
+                                          text="" if sf.cost is None else f"{sf.cost:.2f}"))
                 w("/explore/frontiers", markers, t_ns)
-                if decision.goal is not None:
-                    w("/explore/goal", Pose(matrix=se2_to_matrix(decision.goal[0], decision.goal[1], 0.0)), t_ns)
-            if decision.path is not None:
-                w("/plan", PathMsg(points=np.asarray(decision.path, dtype=float).reshape(-1, 2)), t_ns)
+                if agent.goal is not None:
+                    w("/explore/goal", Pose(matrix=se2_to_matrix(agent.goal[0], agent.goal[1], 0.0)), t_ns)
+            if agent.plan is not logged["plan"]:
+                logged["plan"] = agent.plan
+                pts = np.asarray(agent.path if agent.path else [], dtype=float).reshape(-1, 2)
+                w("/plan", PathMsg(points=pts), t_ns)
             w("/ground_truth/pose", Pose(matrix=se2_to_matrix(*world.pose), frame_id="world"), t_ns,
               frame_id="world")
         except OSError as err:

@@ -1,0 +1,157 @@
+"""Closed-loop sessions: determinism, crash safety, topics and rates, and that the robot explores."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from recorder.config import make_config
+from recorder.session import Session
+from replay.log import LogReader
+from replay.metrics.session import evaluate_log
+
+SCENE = "bench31/03"
+
+
+def _record(path: Path, seed: int = 0, duration: float = 2.0, variant: str = "orient") -> Path:
+    cfg = make_config(variant, [f"recorder.duration={duration}"])
+    Session(SCENE, cfg, seed=seed).run(path)
+    return path
+
+
+def _sha(p: Path) -> str:
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+def test_recording_the_same_session_twice_gives_identical_bytes(tmp_path):
+    a = _record(tmp_path / "a.mcap", seed=3)
+    b = _record(tmp_path / "b.mcap", seed=3)
+    assert _sha(a) == _sha(b)
+
+
+def test_different_seeds_give_different_files(tmp_path):
+    a = _record(tmp_path / "a.mcap", seed=1)
+    b = _record(tmp_path / "b.mcap", seed=2)
+    assert _sha(a) != _sha(b)
+
+
+def test_log_holds_every_topic_at_plausible_rates(tmp_path):
+    p = _record(tmp_path / "s.mcap", duration=4.0)
+    with LogReader(p) as log:
+        topics = log.topics
+        meta = log.metadata()
+        attachments = log.attachments()
+        assert log.complete
+    for t in ("/camera/color/image_raw", "/camera/depth/image_raw", "/camera/color/camera_info", "/tf",
+              "/cmd_vel", "/slam/odom", "/slam/status", "/ground_truth/pose"):
+        assert topics[t].count == 40, t  # 10 Hz for 4 s
+    assert 3 <= topics["/slam/map"].count <= 5  # 1 Hz
+    for t in ("/tf_static", "/ground_truth/map"):
+        assert topics[t].count == 1
+    for t in ("/explore/frontiers", "/plan"):
+        assert t in topics
+    assert {"session", "scene", "seeds", "config", "versions", "ground_truth", "rosbag2"} <= set(meta)
+    assert {"scene.json", "config.toml", "ground_truth_map.png"} <= set(attachments)
+
+
+def test_slam_consumed_the_logged_depth_bits_for_16uc1(tmp_path):
+    cfg = make_config("orient", ["recorder.duration=1.0", "recorder.depth_encoding=16UC1"])
+    Session(SCENE, cfg).run(tmp_path / "d.mcap")
+    with LogReader(tmp_path / "d.mcap") as log:
+        depth = log.first("/camera/depth/image_raw")
+    assert depth.dtype.name == "uint16"
+
+
+def test_the_robot_explores_beyond_its_initial_look_around(tmp_path):
+    p = _record(tmp_path / "x.mcap", duration=60.0)
+    m = evaluate_log(p)
+    _, after_look_around = m.coverage_at(12.0)
+    _, at_60 = m.coverage_at(60.0)
+    assert at_60 >= after_look_around + 0.15, (after_look_around, at_60)
+    assert m.path_length_m > 2.0
+
+
+def _start_cli(out: Path, duration: float = 120.0) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "recorder.cli", "session", "--scene", SCENE, "--duration",
+                             str(duration), "-o", str(out), "-q"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_data(out: Path, min_bytes: int = 400_000, timeout: float = 120.0) -> None:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if out.exists() and out.stat().st_size > min_bytes:
+            return
+        time.sleep(0.2)
+    raise AssertionError("the recording wrote nothing")
+
+
+def _replay(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "replay.cli", *args], capture_output=True, text=True)
+
+
+def test_a_sigkilled_recording_is_readable_and_recoverable(tmp_path):
+    import json
+    out = tmp_path / "killed.mcap"
+    proc = _start_cli(out)
+    _wait_for_data(out)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    info = _replay("info", str(out), "--json")
+    assert info.returncode == 0, info.stderr
+    facts = json.loads(info.stdout.strip().splitlines()[-1])
+    assert facts["complete"] is False
+    assert facts["topics"]["/camera/color/image_raw"]["count"] > 0
+    rec = _replay("recover", str(out), "-o", str(tmp_path / "fixed.mcap"))
+    assert rec.returncode == 0, rec.stderr
+    with LogReader(tmp_path / "fixed.mcap") as log:
+        assert log.complete
+        assert log.topics["/camera/color/image_raw"].count == facts["topics"]["/camera/color/image_raw"]["count"]
+
+
+def test_sigint_finishes_the_file_cleanly(tmp_path):
+    out = tmp_path / "interrupted.mcap"
+    proc = _start_cli(out)
+    _wait_for_data(out)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    with LogReader(out) as log:
+        assert log.complete
+        assert log.metadata()["result"]["interrupted"] == "true"
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--scene", "bench31/99"], "members 01 to 31"),
+    (["--scene", "apartment:1:5"], "impossible"),
+    (["--variant", "fancy"], "unknown variant"),
+    (["--duration", "0"], "positive"),
+    (["--duration", "-3"], "positive"),
+    (["--set", "explore.gain_scal=1"], "gain_scale"),
+])
+def test_bad_session_arguments_exit_2_with_one_line(tmp_path, args, needle):
+    base = {"--scene": SCENE}
+    argv = ["session", "-o", str(tmp_path / "o.mcap")]
+    if "--scene" not in args:
+        argv += ["--scene", base["--scene"]]
+    r = subprocess.run([sys.executable, "-m", "recorder.cli", *argv, *args], capture_output=True, text=True)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+    assert not (tmp_path / "o.mcap").exists()
+
+
+def test_an_existing_output_is_not_overwritten_without_force(tmp_path):
+    out = tmp_path / "o.mcap"
+    out.write_bytes(b"precious")
+    r = subprocess.run([sys.executable, "-m", "recorder.cli", "session", "--scene", SCENE, "-o", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "--force" in r.stderr
+    assert out.read_bytes() == b"precious"

@@ -49,7 +49,8 @@ def _cmd_scenes_show(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise VslamError(f"output {out} exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
-    grid = ground_truth_map(spec, robot_radius=cfg.robot.radius, max_height=cfg.robot.body_height)
+    grid = ground_truth_map(spec, robot_radius=cfg.robot.radius, max_height=cfg.robot.body_height,
+                            camera_height=cfg.camera.mount_height)
     write_png(out / "map.png", scene_map_image(spec, grid))
     (out / "scene.json").write_text(spec.to_json())
     written = ["map.png", "scene.json"]

@@ -110,7 +110,8 @@ class Session:
         if cfg.recorder.mode == "mono" and depth_source is None:
             raise SessionError("mono mode needs a depth network: pass --depth-model CKPT")
         self.depth_source = depth_source
-        self.gt = ground_truth_map(self.spec, robot_radius=cfg.robot.radius, max_height=cfg.robot.body_height)
+        self.gt = ground_truth_map(self.spec, robot_radius=cfg.robot.radius, max_height=cfg.robot.body_height,
+                                   camera_height=cfg.camera.mount_height)
 
     def run(self, out_path: str | Path | None, *, progress: bool = False,
             stop: Callable[[], bool] = lambda: False, write_log: bool = True) -> SessionResult:
@@ -149,7 +150,7 @@ class Session:
             bar = None
             if progress:
                 from tqdm import tqdm
-                bar = tqdm(total=rec.duration, unit="s", desc=self.spec.id, leave=False,
+                bar = tqdm(total=rec.duration, unit="s", desc=self.spec.id, leave=False, disable=None,
                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim s "
                                       "[{elapsed}<{remaining}]")
             grid = None
@@ -204,7 +205,10 @@ class Session:
             return result
         except BaseException:
             if writer is not None:
-                writer.abort()
+                try:  # keep what was recorded as a complete file where the disk allows
+                    writer.close()
+                except Exception:
+                    writer.abort()
             raise
         finally:
             world.close()
@@ -216,9 +220,9 @@ class Session:
             return np.round(np.clip(depth, 0, 65.535) * 1000.0).astype(np.uint16)
         return depth
 
-    def _guard(self, fn, *args):
+    def _guard(self, fn, *args, **kwargs):
         try:
-            return fn(*args)
+            return fn(*args, **kwargs)
         except OSError as err:
             raise SessionError(f"cannot write the log: {err.strerror or err}") from err
 
@@ -281,7 +285,8 @@ class Session:
                 markers = []
                 for i, sf in enumerate(agent.frontiers):
                     cells = np.asarray(sf.frontier.cells, dtype=float).reshape(-1, 2)
-                    pts = np.stack([org[0] + (cells[:, 1] + 0.5) * res, org[1] + (cells[:, 0] + 0.5) * res], axis=1)
+                    pts = np.stack([org[0] + (cells[:, 1] + 0.5) * res, org[1] + (cells[:, 0] + 0.5) * res,
+                                    np.zeros(len(cells))], axis=1)
                     markers.append(Marker(ns="frontiers", id=i, points=pts, scale=res, color=(0.0, 0.4, 1.0, 1.0),
                                           text="" if sf.cost is None else f"{sf.cost:.2f}"))
                 w("/explore/frontiers", markers, t_ns)

@@ -142,6 +142,10 @@ class Explorer:
         self.frontiers = scored
         ranked = sorted((s for s in scored if s.cost is not None and s.cost < math.inf),
                         key=lambda s: s.cost)  # stable: ties keep the search order
+        # explore_lite blacklists unreachable goals: a frontier without a path is one
+        for s in scored:
+            if s.cost == math.inf:
+                self.blacklist.append(s.frontier.centroid)
         self.finished = not found
         for s in ranked:
             goal = s.frontier.centroid
@@ -152,6 +156,8 @@ class Explorer:
                     return
                 continue
             self.blacklist.append(goal)  # explore_lite: unreachable goals are blacklisted
+        # every frontier left is blacklisted or unreachable: exploration is over
+        self.finished = True
         self.goal, self.path, self.plan = None, [], Plan.none("nothing to explore")
 
     def _score(self, found: list[Frontier], pose) -> list[ScoredFrontier]:

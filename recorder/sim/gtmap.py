@@ -2,7 +2,9 @@
 
 Free: floor the robot's body can reach from the start pose (the cells swept by a
 disc of the robot's radius whose centre stays in the reachable configuration
-space).  Occupied: obstacle cells bordering free space.  Everything else unknown.
+space).  Occupied: obstacle cells bordering free space, and the whole footprint of
+an obstacle lower than the camera that borders free space (a camera looks down on
+a bed or a box and maps all of it, as the SLAM map does).  Everything else unknown.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ def rasterize_obstacles(spec: SceneSpec, resolution: float, max_height: float, m
 
 
 def ground_truth_map(spec: SceneSpec, resolution: float = 0.05, robot_radius: float = 0.2,
-                     max_height: float = 1.3) -> OccupancyGrid:
+                     max_height: float = 1.3, camera_height: float = 1.25) -> OccupancyGrid:
     """The scene's ground-truth occupancy grid in the scene frame.
 
     Raises:
@@ -59,7 +61,17 @@ def ground_truth_map(spec: SceneSpec, resolution: float = 0.05, robot_radius: fl
     reach = labels == labels[sr, sc]
     swept = ndimage.distance_transform_edt(~reach) * resolution <= robot_radius + 1e-9
     free = swept & floor
-    occupied = occ & ndimage.binary_dilation(free, structure=np.ones((3, 3), bool))
+    near_free = ndimage.binary_dilation(free, structure=np.ones((3, 3), bool))
+    occupied = occ & near_free
+    low = [b for b in spec.obstacles(max_height=max_height) if b.kind in ("furniture", "low_obstacle")
+           and b.z0 + b.sz < camera_height]
+    if low:
+        sub = SceneSpec(id=spec.id, seed=spec.seed, area_m2=spec.area_m2, bounds=spec.bounds,
+                        wall_height=spec.wall_height, boxes=low)
+        low_occ, _, _ = rasterize_obstacles(sub, resolution, max_height)
+        labels, n = ndimage.label(low_occ)
+        seen = np.unique(labels[low_occ & near_free])
+        occupied |= np.isin(labels, seen[seen > 0])
     data = np.full(occ.shape, UNKNOWN, dtype=np.int8)
     data[free] = FREE
     data[occupied] = OCCUPIED

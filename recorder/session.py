@@ -29,8 +29,6 @@ from replay.grid import OccupancyGrid
 from replay.metrics.coverage import coverage_rel
 
 NS = 1_000_000_000
-# replay.slam.Tracking → vslam_explore_msgs/SlamStatus.state
-_STATUS = {"ok": 1, "lost": 2, "relocalised": 3}
 
 
 class SessionError(VslamError):
@@ -260,24 +258,17 @@ class Session:
         return writer
 
     def _log_tick(self, writer, t_ns, rgb, depth, out, action, agent, logged: dict, world: World) -> None:
-        from replay.log.messages import Marker, Odometry, Path as PathMsg, Pose, SlamStatus, Transform
+        from replay.log.messages import Marker, Path as PathMsg, Pose
+        from replay.slam.messages import slam_messages
         cfg = self.cfg
         w = writer.write
         try:
             w("/camera/color/image_raw", rgb, t_ns)
             w("/camera/depth/image_raw", depth, t_ns)
             w("/camera/color/camera_info", world.camera, t_ns)
-            # visual odometry is the only odometry: map→odom stays identity and the SLAM
-            # estimate (loop closures included) is odom→base_link
-            w("/tf", [Transform("map", "odom", np.eye(4)), Transform("odom", "base_link", out.pose)], t_ns)
             w("/cmd_vel", _twist_of(action, cfg), t_ns)
-            w("/slam/odom", Odometry(matrix=out.pose), t_ns)
-            w("/slam/status", SlamStatus(state=_STATUS[out.tracking.value], fitness=float(out.fitness),
-                                         inlier_rmse=float(out.inlier_rmse), n_keyframes=int(out.n_keyframes),
-                                         n_loop_closures=int(out.n_loop_closures), n_losses=int(out.n_losses)),
-              t_ns)
-            if out.grid is not None:
-                w("/slam/map", out.grid, t_ns)
+            for topic, value in slam_messages(out):
+                w(topic, value, t_ns)
             # frontiers and goal at the re-evaluation rate (1 Hz), the plan at the replanning rate (5 Hz)
             if agent.frontiers is not logged["frontiers"] and agent.map is not None:
                 logged["frontiers"] = agent.frontiers

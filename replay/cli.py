@@ -23,6 +23,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "replay.log.cli",       # info, recover
     "replay.export.cli",    # export
     "replay.metrics.cli",   # eval
+    "replay.slam.cli",      # slam
+    "replay.depth.cli",     # dataset, train-depth, eval-depth
 )
 
 

@@ -186,6 +186,11 @@ def to_toml(obj: Any) -> str:
     Returns:
         Deterministic TOML text (fields in declaration order).
     """
+    return dict_to_toml(to_dict(obj))
+
+
+def dict_to_toml(data: dict[str, Any]) -> str:
+    """TOML text of nested dicts of scalars and lists (tables after a table's scalars)."""
     lines: list[str] = []
 
     def emit(d: dict[str, Any], path: list[str]) -> None:
@@ -200,7 +205,7 @@ def to_toml(obj: Any) -> str:
         for k, v in tables:
             emit(v, path + [k])
 
-    emit(to_dict(obj), [])
+    emit(data, [])
     return "\n".join(lines) + "\n"
 
 

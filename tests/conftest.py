@@ -19,3 +19,13 @@ def small_scene():
 def large_scene():
     from recorder.sim.suites import load_scene
     return load_scene("bench31/29")
+
+
+@pytest.fixture(scope="session")
+def recorded_log(tmp_path_factory):
+    """A real 8 s closed-loop session on the default scene (recorded once per test run)."""
+    from recorder.config import make_config
+    from recorder.session import Session
+    path = tmp_path_factory.mktemp("logs") / "bench31_03_orient_s0.mcap"
+    Session("bench31/03", make_config("orient", ["recorder.duration=8"]), seed=0).run(path)
+    return path

@@ -33,7 +33,8 @@ PAPER_TABLE = {"base": (14.2, 21.6, 213.0), "bump": (13.8, 21.75, 205.0),
 
 def session_row(m: SessionMetrics) -> dict:
     """One flat row of ``sessions.parquet``."""
-    row = {"path": os.path.basename(m.path), "scene": m.scene, "variant": m.variant, "mode": m.mode,
+    row = {"path": os.path.basename(m.path), "scene": m.scene, "variant": m.variant, "label": m.label,
+           "mode": m.mode,
            "seed": m.seed, "area_m2": m.area_m2, "size": m.size, "duration_s": round(m.duration_s, 6),
            "gt_known_m2": round(m.gt_known_m2, 6), "finished": m.finished,
            "finish_time_s": m.finish_time_s, "losses": m.losses, "path_length_m": round(m.path_length_m, 6)}
@@ -58,10 +59,10 @@ def summarize(rows: list[dict]) -> dict:
     """Per-variant (and mode) aggregates with the keys of ``summary.json``."""
     groups: dict[str, list[dict]] = defaultdict(list)
     for r in rows:
-        key = r["variant"] if r["mode"] == "rgbd" else f"{r['variant']}/{r['mode']}"
+        key = r["label"] if r["mode"] == "rgbd" else f"{r['label']}/{r['mode']}"
         groups[key].append(r)
     out = {}
-    for key in sorted(groups, key=lambda k: _variant_key(k.split("/")[0]) + (k,)):
+    for key in sorted(groups, key=lambda k: _variant_key(k.split(" ")[0].split("/")[0]) + (k,)):
         g = groups[key]
         by_seed: dict[int, list[dict]] = defaultdict(list)
         for r in g:
@@ -97,8 +98,9 @@ def table_markdown(summary: dict, with_paper: bool = True) -> str:
     lines = ["| Variant | Tracking losses | Finished scenes | Avg. finish time (s) | Sessions |",
              "|---|---:|---:|---:|---:|"]
     for key, e in summary.items():
-        v = key.split("/")[0]
-        name = PAPER_NAMES.get(v, v) + (f" ({key.split('/')[1]})" if "/" in key else "")
+        base, _, mode = key.partition("/") if "[" not in key else (key, "", "")
+        v, _, extra = base.partition(" ")
+        name = PAPER_NAMES.get(v, v) + (f" {extra}" if extra else "") + (f" ({mode})" if mode else "")
         lines.append(f"| {name} | {e['losses']:.1f} | {e['finished']:.2f} of {e['n_scenes']} | "
                      f"{e['finish_time_s']:.0f} | {e['n_sessions']} |")
     if with_paper:

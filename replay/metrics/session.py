@@ -25,6 +25,7 @@ class SessionMetrics:
     variant: str
     mode: str
     seed: int
+    label: str
     area_m2: float
     size: str
     duration_s: float
@@ -82,8 +83,15 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
             if tf.parent == "world" and tf.child == "map":
                 T = tf.matrix
         gt_known = gt.known_area_m2()
+        variant = sess.get("variant", "?")
+        label = variant
+        if "replay" in meta:  # a derived log: name what was changed
+            changes = json.loads(meta["replay"].get("overrides", "[]"))
+            if meta["replay"].get("depth", "sensor") != "sensor":
+                changes.append("depth=" + meta["replay"]["depth"])
+            label = f"{variant} [replay{': ' + ', '.join(changes) if changes else ''}]"
         m = SessionMetrics(path=str(path), scene=sess.get("scene", scene.get("id", "?")),
-                           variant=sess.get("variant", "?"), mode=sess.get("mode", "rgbd"),
+                           variant=variant, mode=sess.get("mode", "rgbd"), label=label,
                            seed=int(sess.get("seed", 0)), area_m2=area,
                            size="small" if area < 60 else "large", duration_s=log.duration_s,
                            gt_known_m2=gt_known, ground_truth=gt if keep_maps else None, T_world_map=T)

@@ -1,6 +1,8 @@
 """SLAM parameters, named after RTAB-Map's where one exists.
 
 The TOML keys (and ``--set`` keys) are RTAB-Map's, e.g. ``slam.Grid/CellSize``.
+Parameters with no RTAB-Map counterpart keep RTAB-Map's ``Group/Name`` style under
+the group they belong to.  docs/slam.md holds the one documented table.
 """
 
 from __future__ import annotations
@@ -12,13 +14,79 @@ from replay.config import param
 
 @dataclass
 class SlamConfig:
-    """Parameters of the RGB-D SLAM stand-in (see docs/parameters.md)."""
+    """Parameters of the RGB-D SLAM stand-in (see docs/slam.md)."""
 
-    odom_strategy: str = param("point_to_plane", "Open3D RGB-D odometry method",
+    # -- odometry -------------------------------------------------------------------------------
+    odom_strategy: str = param("hybrid", "Open3D RGB-D odometry method (tensor rgbd_odometry_multi_scale)",
                                key="Odom/Strategy",
                                choices=("point_to_plane", "intensity", "hybrid"))
-    odom_keyframe_thr: float = param(0.3, "new keyframe when odometry fitness falls below this",
+    odom_fallback_strategy: str = param("hybrid", "method tried when the first one's estimate is implausible",
+                                        key="Odom/FallbackStrategy",
+                                        choices=("none", "point_to_plane", "intensity", "hybrid"))
+    odom_depth_max: float = param(6.0, "depth beyond this (m) is ignored by odometry",
+                                  key="Odom/DepthMax", range=(0.2, 50.0))
+    odom_iterations: list[int] = param([20, 10, 5], "iterations per pyramid level, finest first",
+                                       key="Odom/Iterations")
+    odom_keyframe_thr: float = param(0.6, "new keyframe when odometry fitness falls below this",
                                      key="Odom/KeyFrameThr", range=(0.0, 1.0))
+    odom_keyframe_translation: float = param(0.3, "new keyframe after this translation from the last (m)",
+                                             key="Odom/KeyFrameTranslation", range=(0.01, 10.0))
+    odom_keyframe_rotation: float = param(12.0, "new keyframe after this rotation from the last (deg)",
+                                          key="Odom/KeyFrameRotation", range=(0.5, 180.0))
+    odom_planar: bool = param(True, "project every estimate to SE(2) (x, y, yaw): the robot drives on a floor",
+                              key="Odom/Holonomic2D")
+    # -- tracking loss ----------------------------------------------------------------------------
+    odom_min_fitness: float = param(0.25, "odometry with lower fitness (inlier fraction) is a failure",
+                                    key="Odom/MinFitness", range=(0.0, 1.0))
+    odom_max_rmse: float = param(0.05, "odometry with a larger inlier RMSE is a failure",
+                                 key="Odom/MaxInlierRmse", range=(0.0, None))
+    odom_max_translation: float = param(0.15, "a frame-to-frame jump larger than this (m) beyond the "
+                                        "motion guess is implausible", key="Odom/MaxTranslation",
+                                        range=(0.0, None))
+    odom_max_rotation: float = param(10.0, "a frame-to-frame turn larger than this (deg) beyond the "
+                                     "motion guess is implausible", key="Odom/MaxRotation",
+                                     range=(0.0, 180.0))
+    odom_max_out_of_plane: float = param(0.06, "6-DoF estimate off the floor plane by more than this "
+                                         "(m of height, or rad of roll/pitch) is a failure",
+                                         key="Odom/MaxOutOfPlane", range=(0.0, None))
+    odom_min_depth_ratio: float = param(0.1, "frames with fewer valid depth pixels than this fraction "
+                                        "cannot be tracked", key="Odom/MinDepthRatio", range=(0.0, 1.0))
+    odom_reset_countdown: int = param(100, "restart tracking from the last pose after this many lost "
+                                      "frames (0 = stay lost until relocalised)",
+                                      key="Odom/ResetCountdown", range=(0, None))
+    # -- relocalisation and loop closure (appearance: ORB + PnP) ---------------------------------
+    vis_max_features: int = param(500, "ORB features extracted per keyframe", key="Vis/MaxFeatures",
+                                  range=(10, 10000))
+    vis_min_inliers: int = param(20, "min PnP inliers to accept a relocalisation or loop",
+                                 key="Vis/MinInliers", range=(3, 10000))
+    vis_pnp_reprojection_error: float = param(3.0, "PnP RANSAC reprojection threshold (px)",
+                                              key="Vis/PnPReprojError", range=(0.1, 100.0))
+    reloc_radius: float = param(2.0, "relocalise densely against keyframes within this distance of the "
+                                "last good pose (m)", key="RGBD/LocalRadius", range=(0.0, None))
+    reloc_max_candidates: int = param(4, "keyframes tried per lost frame (nearest first, then by "
+                                      "appearance)", key="RGBD/MaxLocalRetrieved", range=(1, 100))
+    reloc_min_fitness: float = param(0.5, "dense registration fitness needed to accept a "
+                                     "relocalisation or a loop", key="RGBD/MinFitness", range=(0.0, 1.0))
+    proximity_by_space: bool = param(True, "look for loop closures near the current pose",
+                                     key="RGBD/ProximityBySpace")
+    proximity_max_distance: float = param(1.0, "loop candidates within this distance of the new "
+                                          "keyframe (m)", key="RGBD/ProximityPathMaxDistance",
+                                          range=(0.0, None))
+    proximity_angle: float = param(30.0, "loop candidates within this heading difference (deg)",
+                                   key="RGBD/ProximityAngle", range=(0.0, 180.0))
+    proximity_min_age: int = param(15, "loop candidates are at least this many keyframes older",
+                                   key="RGBD/ProximityMinAge", range=(1, None))
+    loop_max_correction: float = param(0.1, "max loop correction per metre travelled since the "
+                                       "candidate (drift budget)", key="RGBD/LoopMaxCorrection",
+                                       range=(0.0, None))
+    optimize_max_error: float = param(3.0, "reject loop closures whose graph error exceeds this many "
+                                      "standard deviations", key="RGBD/OptimizeMaxError",
+                                      range=(0.0, None))
+    loop_closure: bool = param(True, "detect loops and optimise the pose graph",
+                               key="RGBD/LoopClosure")
+    detection_rate: float = param(1.0, "map update rate (Hz, simulated time)",
+                                  key="Rtabmap/DetectionRate", range=(0.01, 100.0))
+    # -- occupancy grid --------------------------------------------------------------------------
     grid_cell_size: float = param(0.05, "occupancy grid cell size (m)", key="Grid/CellSize",
                                   range=(0.01, 1.0))
     grid_range_max: float = param(4.0, "max depth used for the grid (m)", key="Grid/RangeMax",
@@ -30,11 +98,8 @@ class SlamConfig:
     grid_min_obstacle_height: float = param(0.05, "points below this height (m) are floor",
                                             key="Grid/MinGroundHeight", range=(-1.0, 10.0))
     grid_ray_tracing: bool = param(True, "clear free space along rays", key="Grid/RayTracing")
-    vis_min_inliers: int = param(20, "min PnP inliers to accept a relocalisation or loop",
-                                 key="Vis/MinInliers", range=(3, 10000))
-    proximity_by_space: bool = param(True, "look for loop closures near the current pose",
-                                     key="RGBD/ProximityBySpace")
-    optimize_max_error: float = param(3.0, "reject loop closures whose graph error exceeds this",
-                                      key="RGBD/OptimizeMaxError", range=(0.0, None))
-    detection_rate: float = param(1.0, "map update and loop detection rate (Hz)",
-                                  key="Rtabmap/DetectionRate", range=(0.01, 100.0))
+    grid_decimation: int = param(2, "use every n-th depth pixel per axis for the grid",
+                                 key="Grid/DepthDecimation", range=(1, 16))
+    grid_occupied_ratio: float = param(0.5, "a cell seen occupied k times and free f times is occupied "
+                                       "when k >= ratio * f", key="Grid/OccupiedRatio",
+                                       range=(0.0, None))

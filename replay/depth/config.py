@@ -1,0 +1,119 @@
+"""The depth network's and the training loop's configuration (plain dataclasses).
+
+Both are stored whole in every checkpoint as dicts of plain values, so a
+checkpoint loads with ``torch.load(..., weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+from replay.depth.errors import DepthError
+
+ARCH = "fastdepth"
+ARCH_VERSION = 1
+# MobileNet halves the image five times: the input must divide by 2**5.
+STRIDE = 32
+
+
+@dataclass
+class ModelConfig:
+    """A FastDepth-like FCNN (Wofk et al. 2019): MobileNet encoder, NNConv5 decoder, additive skips.
+
+    Attributes:
+        height, width: network input size (pixels); multiples of 32.
+        width_mult: MobileNet width multiplier (1.0 = FastDepth's channels).
+        min_depth, max_depth: predictions are clamped to this range (m).
+        rgb_mean, rgb_std: input normalisation, per channel on [0, 1] (from the dataset's stats).
+    """
+
+    arch: str = ARCH
+    version: int = ARCH_VERSION
+    height: int = 128
+    width: int = 160
+    width_mult: float = 1.0
+    min_depth: float = 0.05
+    max_depth: float = 10.0
+    rgb_mean: list[float] = field(default_factory=lambda: [0.5, 0.5, 0.5])
+    rgb_std: list[float] = field(default_factory=lambda: [0.25, 0.25, 0.25])
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raises DepthError naming the bad field."""
+        if self.arch != ARCH or self.version != ARCH_VERSION:
+            raise DepthError(f"model architecture {self.arch!r} v{self.version} is not this package's "
+                             f"{ARCH!r} v{ARCH_VERSION}")
+        for name in ("height", "width"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < STRIDE or v % STRIDE:
+                raise DepthError(f"model input {name} {v!r} is not a positive multiple of {STRIDE} "
+                                 f"(the encoder halves the image 5 times)")
+        if not 0.0 < self.width_mult <= 4.0:
+            raise DepthError(f"model width_mult {self.width_mult!r} must be in (0, 4]")
+        if not 0.0 < self.min_depth < self.max_depth:
+            raise DepthError(f"model depth range [{self.min_depth}, {self.max_depth}] is empty")
+        if len(self.rgb_mean) != 3 or len(self.rgb_std) != 3 or min(self.rgb_std) <= 0:
+            raise DepthError("model rgb_mean / rgb_std need 3 values, std > 0")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "ModelConfig":
+        """Raises DepthError on unknown keys or bad values."""
+        return _from_dict(cls, d, "model")
+
+
+@dataclass
+class TrainConfig:
+    """The training (or fine-tuning) run.
+
+    Attributes:
+        epochs, batch_size, lr, weight_decay: Adam(W) with a cosine schedule to lr/10.
+        loss: ``berhu`` (Laina et al. 2016) or ``silog`` (scale-invariant, Eigen et al. 2014).
+        seed: weights' init, shuffling and augmentation.
+        threads: CPU threads (pinned: weights differ between thread counts).
+        device: ``auto`` (CUDA when present), ``cpu`` or ``cuda``.
+        channels_last: NHWC memory format (faster CPU convolutions).
+        flip: random horizontal flips.
+    """
+
+    epochs: int = 10
+    batch_size: int = 16
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    loss: str = "berhu"
+    seed: int = 0
+    threads: int = 1
+    device: str = "auto"
+    channels_last: bool = True
+    flip: bool = True
+
+    def __post_init__(self) -> None:
+        if self.loss not in ("berhu", "silog"):
+            raise DepthError(f"unknown loss {self.loss!r}: valid losses are berhu, silog")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise DepthError(f"unknown device {self.device!r}: valid devices are auto, cpu, cuda")
+        for name in ("epochs", "batch_size", "threads"):
+            if getattr(self, name) < 1:
+                raise DepthError(f"train {name} must be >= 1, got {getattr(self, name)}")
+        if self.lr <= 0:
+            raise DepthError(f"train lr must be > 0, got {self.lr}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _from_dict(cls: type, d: dict[str, Any], what: str) -> Any:
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise DepthError(f"{what} config has unknown key(s) {', '.join(unknown)}; "
+                         f"valid keys: {', '.join(sorted(names))}")
+    try:
+        return cls(**d)
+    except TypeError as err:
+        raise DepthError(f"{what} config is malformed: {err}") from err

@@ -1,0 +1,99 @@
+"""``vslam-replay slam``: re-run SLAM on recorded logs with other parameters, or check fidelity."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from replay.errors import VslamError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the slam subcommand."""
+    p = sub.add_parser("slam", help="re-run SLAM on logs (other parameters, network depth, fidelity check)")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="recorded session logs")
+    p.add_argument("-o", "--output", metavar="DERIVED",
+                   help="derived log (one LOG) or folder (several); not needed with --check")
+    p.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
+                   help="SLAM parameter override, RTAB-Map names (Grid/CellSize=0.1)")
+    p.add_argument("--depth", default="sensor", metavar="sensor|net:CKPT",
+                   help="depth source: the recorded depth, or a depth network checkpoint")
+    p.add_argument("--check", action="store_true",
+                   help="replay with the recorded parameters and verify /slam/* is bit-identical")
+    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    p.add_argument("-j", "--jobs", type=int, default=1, help="replay this many logs in parallel")
+    p.set_defaults(func=cmd_slam)
+
+
+def _depth(spec: str):
+    if spec == "sensor":
+        return None, "sensor"
+    if spec.startswith("net:"):
+        from replay.depth import load_depth_source
+        return load_depth_source(spec[4:]), spec
+    raise VslamError(f"--depth must be 'sensor' or 'net:CKPT', got {spec!r}")
+
+
+def _job(item: tuple[str, str | None, list[str], str, bool, bool, bool]):
+    from replay.log.output import atomic_output
+    from replay.slam.replay import replay_slam
+
+    src, out, overrides, depth_spec, check, force, progress = item
+    depth_source, label = _depth(depth_spec)
+    if out is None:
+        return replay_slam(src, None, overrides=overrides, depth_source=depth_source, depth_label=label,
+                           check=check, progress=progress)
+    with atomic_output(out, force) as tmp:
+        res = replay_slam(src, tmp, overrides=overrides, depth_source=depth_source, depth_label=label,
+                          check=check, progress=progress)
+        if check and res.divergence is not None:
+            raise VslamError(f"fidelity check failed for {src}: first divergence: {res.divergence}")
+    res.output = out
+    return res
+
+
+def cmd_slam(args: argparse.Namespace) -> int:
+    if args.check and args.set:
+        raise VslamError("--check replays with the recorded parameters: drop --set")
+    if args.jobs < 1:
+        raise VslamError(f"-j must be at least 1, got {args.jobs}")
+    for src in args.logs:
+        if not Path(src).is_file():
+            raise VslamError(f"{src}: no such log file")
+    outs: list[str | None]
+    if args.output is None:
+        if not args.check:
+            raise VslamError("give -o DERIVED (or --check to verify without writing)")
+        outs = [None] * len(args.logs)
+    elif len(args.logs) == 1 and not Path(args.output).is_dir():
+        outs = [args.output]
+    else:
+        folder = Path(args.output)
+        folder.mkdir(parents=True, exist_ok=True)
+        outs = [str(folder / (Path(s).stem + ".slam.mcap")) for s in args.logs]
+    items = [(s, o, list(args.set), args.depth, args.check, args.force, len(args.logs) == 1)
+             for s, o in zip(args.logs, outs)]
+    if args.jobs == 1 or len(items) == 1:
+        results = [_job(it) for it in items]
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            results = list(pool.map(_job, items))
+    failed = []
+    for r in results:
+        line = (f"{r.source}: {r.frames} frames, {r.keyframes} keyframes, {r.loop_closures} loop closures, "
+                f"{r.losses} tracking losses")
+        if args.check:
+            if r.divergence is None:
+                line += f"; fidelity check passed ({r.compared} /slam/* messages bit-identical)"
+            else:
+                failed.append(r)
+                line += f"; fidelity check FAILED: first divergence: {r.divergence}"
+        if r.output:
+            line += f" → {r.output}"
+        print(line)
+    if failed:
+        r = failed[0]
+        raise VslamError(f"fidelity check failed for {len(failed)} of {len(results)} logs; {r.source}: "
+                         f"first divergence: {r.divergence}")
+    return 0

@@ -1,0 +1,158 @@
+"""Occupancy grid: a 2D scan per keyframe from depth, fused into a global grid at keyframe poses.
+
+A keyframe's scan lives in its own base_link frame: obstacle points (depth points in the
+robot's height band), floor points, and ray ends (per bearing, the nearest obstacle or
+else the farthest floor point).  The global grid keeps hit and free counts per cell;
+a keyframe is added at its pose and, when the pose graph moves it, subtracted at the
+old pose and added at the new one, so the map follows the optimised poses.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from replay.camera import PinholeCamera
+from replay.geometry import base_to_camera_optical
+from replay.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+
+_BEARING_BIN = math.radians(0.5)
+
+
+@dataclass
+class Scan:
+    """A keyframe's 2D evidence in its base_link frame (float32 (N, 2) arrays of x, y)."""
+
+    hits: np.ndarray
+    floor: np.ndarray
+    ray_ends: np.ndarray
+
+
+class ScanBuilder:
+    """Turns a depth image into a :class:`Scan` (vectorised; a few hundred µs at 160×120)."""
+
+    def __init__(self, camera: PinholeCamera, mount_height: float, cell: float, range_min: float,
+                 range_max: float, min_height: float, max_height: float, decimation: int,
+                 ray_tracing: bool):
+        d = int(decimation)
+        vs, us = np.mgrid[0:camera.height:d, 0:camera.width:d]
+        self.sel = (slice(0, camera.height, d), slice(0, camera.width, d))
+        # unit rays in base_link: optical (x right, y down, z fwd) -> base (x fwd, y left, z up)
+        xo = (us - camera.cx) / camera.fx
+        yo = (vs - camera.cy) / camera.fy
+        T = base_to_camera_optical(mount_height)
+        R = T[:3, :3]
+        self.ray = np.stack([xo, yo, np.ones_like(xo)], axis=-1) @ R.T  # per unit z-depth
+        self.h = mount_height
+        self.cell = cell
+        self.range_min, self.range_max = range_min, range_max
+        self.min_h, self.max_h = min_height, max_height
+        self.ray_tracing = ray_tracing
+
+    def build(self, depth: np.ndarray) -> Scan:
+        z = depth[self.sel]
+        valid = (z > 0) & (z >= self.range_min) & (z <= self.range_max)
+        p = self.ray[valid] * z[valid][:, None]
+        height = p[:, 2] + self.h
+        obst = (height >= self.min_h) & (height <= self.max_h)
+        ground = height < self.min_h
+        hits = _unique_cells(p[obst, :2], self.cell)
+        floor = _unique_cells(p[ground, :2], self.cell)
+        ray_ends = np.zeros((0, 2), np.float32)
+        if self.ray_tracing and (len(hits) or len(floor)):
+            pts = np.concatenate([hits, floor])
+            is_hit = np.r_[np.ones(len(hits), bool), np.zeros(len(floor), bool)]
+            rng = np.hypot(pts[:, 0], pts[:, 1])
+            b = np.floor(np.arctan2(pts[:, 1], pts[:, 0]) / _BEARING_BIN).astype(np.int64)
+            # per bearing: the nearest obstacle if any, else the farthest floor point
+            key = np.where(is_hit, rng, 1e3 - rng)
+            order = np.lexsort((key, b))
+            first = np.r_[True, b[order][1:] != b[order][:-1]]
+            ray_ends = pts[order[first]]
+        return Scan(hits, floor, ray_ends.astype(np.float32))
+
+
+def _unique_cells(xy: np.ndarray, cell: float) -> np.ndarray:
+    """One representative point (the cell centre) per occupied local cell, sorted."""
+    if len(xy) == 0:
+        return np.zeros((0, 2), np.float32)
+    c = np.unique(np.floor(xy / cell).astype(np.int64), axis=0)
+    return ((c + 0.5) * cell).astype(np.float32)
+
+
+class GlobalGrid:
+    """Hit/free counts over a growing window of cells; emits an :class:`OccupancyGrid`."""
+
+    def __init__(self, cell: float, occupied_ratio: float, margin_cells: int = 40):
+        self.cell = cell
+        self.ratio = occupied_ratio
+        self.margin = margin_cells
+        self.hits = np.zeros((0, 0), np.int32)
+        self.free = np.zeros((0, 0), np.int32)
+        self.r0 = self.c0 = 0   # global cell index of array element (0, 0)
+
+    def _ensure(self, rows: np.ndarray, cols: np.ndarray) -> None:
+        if rows.size == 0:
+            return
+        lo_r, hi_r, lo_c, hi_c = int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max())
+        H, W = self.hits.shape
+        if H and lo_r >= self.r0 and hi_r < self.r0 + H and lo_c >= self.c0 and hi_c < self.c0 + W:
+            return
+        if H == 0:
+            nr0, nc0 = lo_r - self.margin, lo_c - self.margin
+            nr1, nc1 = hi_r + self.margin + 1, hi_c + self.margin + 1
+        else:
+            nr0 = min(self.r0, lo_r - self.margin) if lo_r < self.r0 else self.r0
+            nc0 = min(self.c0, lo_c - self.margin) if lo_c < self.c0 else self.c0
+            nr1 = max(self.r0 + H, hi_r + self.margin + 1) if hi_r >= self.r0 + H else self.r0 + H
+            nc1 = max(self.c0 + W, hi_c + self.margin + 1) if hi_c >= self.c0 + W else self.c0 + W
+        for name in ("hits", "free"):
+            old = getattr(self, name)
+            new = np.zeros((nr1 - nr0, nc1 - nc0), np.int32)
+            if H:
+                new[self.r0 - nr0:self.r0 - nr0 + H, self.c0 - nc0:self.c0 - nc0 + W] = old
+            setattr(self, name, new)
+        self.r0, self.c0 = nr0, nc0
+
+    def _cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        c = np.floor(xy / self.cell).astype(np.int64)
+        return c[:, 1], c[:, 0]
+
+    def add(self, scan: Scan, pose: np.ndarray, weight: int = 1) -> None:
+        """Fuse a scan taken at ``pose`` (4×4 base_link in map); ``weight=-1`` removes it again."""
+        R = pose[:2, :2]
+        t = pose[:2, 3]
+        hits = scan.hits @ R.T + t
+        free_pts = [scan.floor @ R.T + t]
+        if len(scan.ray_ends):
+            ends = scan.ray_ends.astype(np.float64) @ R.T + t
+            step = self.cell * 0.5
+            length = np.hypot(*(ends - t).T)
+            n = int(np.ceil(length.max() / step)) if len(length) else 0
+            if n > 0:
+                # samples strictly before each end: the end cell itself is the obstacle
+                f = np.arange(n) * step
+                frac = f[None, :] / np.maximum(length[:, None], 1e-9)
+                keep = f[None, :] < (length[:, None] - self.cell * 0.75)
+                samp = t + frac[..., None] * (ends - t)[:, None, :]
+                free_pts.append(samp[keep])
+        hr, hc = self._cells(hits)
+        fp = np.concatenate(free_pts) if free_pts else np.zeros((0, 2))
+        fr, fc = self._cells(fp)
+        # a cell counts once per scan, however many rays cross it
+        fcells = np.unique(np.stack([fr, fc], 1), axis=0) if len(fr) else np.zeros((0, 2), np.int64)
+        self._ensure(np.r_[hr, fcells[:, 0]], np.r_[hc, fcells[:, 1]])
+        np.add.at(self.hits, (hr - self.r0, hc - self.c0), weight)
+        np.add.at(self.free, (fcells[:, 0] - self.r0, fcells[:, 1] - self.c0), weight)
+
+    def to_grid(self) -> OccupancyGrid | None:
+        """The fused map (-1 / 0 / 100) over the window of cells seen so far."""
+        if self.hits.size == 0:
+            return None
+        data = np.full(self.hits.shape, UNKNOWN, np.int8)
+        data[self.free > 0] = FREE
+        data[(self.hits > 0) & (self.hits >= self.ratio * self.free)] = OCCUPIED
+        return OccupancyGrid(data=data, resolution=self.cell,
+                             origin=(self.c0 * self.cell, self.r0 * self.cell))

@@ -1,0 +1,98 @@
+"""Dense RGB-D registration with Open3D's tensor odometry, constrained to the floor plane.
+
+Everything here works in base_link terms: a registration takes the motion guess of
+the current base_link in the reference one and returns the estimate, projected to
+SE(2) (the camera height is known and the robot drives on a floor), plus the
+out-of-plane part of the raw 6-DoF estimate as a plausibility measure.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+import open3d.core as o3c
+
+from replay.camera import PinholeCamera
+from replay.geometry import base_to_camera_optical, matrix_to_se2, se2_to_matrix
+
+_od = o3d.t.pipelines.odometry
+METHODS = {
+    "point_to_plane": _od.Method.PointToPlane,
+    "intensity": _od.Method.Intensity,
+    "hybrid": _od.Method.Hybrid,
+}
+
+
+def pin_threads() -> None:
+    """One CPU thread for Open3D and OpenCV: reductions then sum in a fixed order (bit-identical runs)."""
+    import cv2
+
+    o3d.utility.set_max_threads(1)
+    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+    cv2.setNumThreads(1)
+
+
+def make_rgbd(rgb: np.ndarray, depth: np.ndarray) -> o3d.t.geometry.RGBDImage:
+    """Open3D tensor RGB-D image: colour float32 in [0, 1], depth float32 metres (0 = missing)."""
+    color = o3d.t.geometry.Image(o3c.Tensor(rgb.astype(np.float32) * np.float32(1.0 / 255.0)))
+    return o3d.t.geometry.RGBDImage(color, o3d.t.geometry.Image(o3c.Tensor(depth)))
+
+
+@dataclass
+class Registration:
+    """One dense registration of a frame (source) against a reference (target)."""
+
+    T: np.ndarray            # 4×4 planar pose of the source base_link in the target base_link
+    fitness: float           # inlier fraction reported by Open3D
+    inlier_rmse: float
+    out_of_plane: float      # max of |z| (m), |roll|, |pitch| (rad) of the raw 6-DoF estimate
+    solved: bool             # False when Open3D gave up (singular system)
+
+
+class Odometry:
+    """Frame-to-reference dense odometry for one camera.
+
+    Args:
+        camera: intrinsics of the images registered.
+        mount_height: camera height above the floor (m).
+        strategy: ``point_to_plane``, ``intensity`` or ``hybrid``.
+        depth_max: depth (m) beyond which pixels are ignored.
+        iterations: iterations per pyramid level, finest first.
+        planar: project estimates to SE(2).
+    """
+
+    def __init__(self, camera: PinholeCamera, mount_height: float, strategy: str, depth_max: float,
+                 iterations: list[int], planar: bool = True):
+        self.K = o3c.Tensor(camera.K)
+        self.T_bc = base_to_camera_optical(mount_height)
+        self.T_cb = np.linalg.inv(self.T_bc)
+        self.method = METHODS[strategy]
+        self.depth_max = float(depth_max)
+        self.criteria = [_od.OdometryConvergenceCriteria(int(n)) for n in iterations]
+        self.params = _od.OdometryLossParams()
+        self.planar = planar
+
+    def register(self, source: o3d.t.geometry.RGBDImage, target: o3d.t.geometry.RGBDImage,
+                 guess: np.ndarray, method: str | None = None) -> Registration:
+        """Estimate the pose of ``source``'s base_link in ``target``'s, starting from ``guess``.
+
+        Args:
+            method: a strategy name overriding the default one.
+        """
+        init = self.T_cb @ guess @ self.T_bc
+        meth = self.method if method is None else METHODS[method]
+        try:
+            res = _od.rgbd_odometry_multi_scale(source, target, self.K, o3c.Tensor(init), 1.0,
+                                                self.depth_max, self.criteria, meth, self.params)
+        except RuntimeError:
+            # "Singular 6x6 linear system": too little structure or texture to solve
+            return Registration(guess.copy(), 0.0, 0.0, 0.0, False)
+        T6 = self.T_bc @ res.transformation.numpy() @ self.T_cb
+        roll = math.atan2(T6[2, 1], T6[2, 2])
+        pitch = math.asin(max(-1.0, min(1.0, -T6[2, 0])))
+        oop = max(abs(T6[2, 3]), abs(roll), abs(pitch))
+        T = se2_to_matrix(*matrix_to_se2(T6)) if self.planar else T6
+        return Registration(T, float(res.fitness), float(res.inlier_rmse), float(oop), True)

@@ -1,0 +1,269 @@
+"""Open-loop SLAM re-runs from a log: other parameters, another depth source, or a fidelity check.
+
+The recorded sensor stream is fed to :class:`~replay.slam.slam.Slam` frame by frame,
+streaming (one chunk of the source in memory at a time), and the new ``/slam/*``
+topics go to a derived log together with the ground truth evaluation needs.  With
+the recorded parameters and depth the outputs must equal the recorded ones bit for
+bit; :func:`replay_slam` with ``check=True`` verifies that and names the first
+divergence.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from replay.config import ConfigError, apply_overrides, dict_to_toml, from_dict, to_dict
+from replay.errors import VslamError
+from replay.log import LogReader, LogWriter
+from replay.log import types as T
+from replay.log.messages import from_ros
+from replay.slam.config import SlamConfig
+from replay.slam.messages import SLAM_TOPICS, slam_messages
+
+RGB, DEPTH = "/camera/color/image_raw", "/camera/depth/image_raw"
+COPIED = ("/tf_static", "/ground_truth/map", "/ground_truth/pose", "/camera/color/camera_info")
+COPIED_METADATA = ("session", "scene", "seeds", "ground_truth", "versions")
+
+
+class ReplayError(VslamError):
+    """A log cannot be replayed (no sensor stream, no configuration, a failed check)."""
+
+
+@dataclass
+class Divergence:
+    """The first place a replay differs from the recording."""
+
+    topic: str
+    t_ns: int
+    field: str
+    recorded: Any
+    replayed: Any
+
+    def __str__(self) -> str:
+        return (f"{self.topic} at {self.t_ns / 1e9:.3f} s: field {self.field}: recorded {self.recorded!r}, "
+                f"replayed {self.replayed!r}")
+
+
+@dataclass
+class ReplayResult:
+    """What a replay did."""
+
+    source: str
+    output: str | None
+    frames: int
+    losses: int
+    keyframes: int
+    loop_closures: int
+    compared: int = 0
+    divergence: Divergence | None = None
+
+
+def sha256_file(path: str | Path) -> str:
+    """Hex sha256 of a file, read in blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def recorded_config(meta: dict[str, dict[str, str]], path: str) -> dict[str, Any]:
+    """The recorded configuration tree (as nested dicts) of a log.
+
+    Raises:
+        ReplayError: the log holds no configuration.
+    """
+    try:
+        return tomllib.loads(meta["config"]["toml"])
+    except (KeyError, tomllib.TOMLDecodeError) as err:
+        raise ReplayError(f"{path}: no recorded configuration (metadata record 'config')") from err
+
+
+def resolve_slam_config(tree: dict[str, Any], overrides: list[str]) -> SlamConfig:
+    """The recorded SLAM section with ``--set`` overrides (``Grid/CellSize=0.1`` or
+    ``slam.Grid/CellSize=0.1``).
+
+    Raises:
+        ConfigError: an unknown SLAM parameter or a bad value, naming it.
+    """
+    cfg = from_dict(SlamConfig, tree.get("slam", {}), prefix="slam.")
+    items = [o[len("slam."):] if o.startswith("slam.") else o for o in overrides]
+    try:
+        return apply_overrides(cfg, items)
+    except ConfigError as err:
+        raise ConfigError(f"slam parameter: {err}") from err
+
+
+def _first_difference(a: Any, b: Any, path: str = "") -> tuple[str, Any, Any] | None:
+    """The first field where two decoded ROS messages differ."""
+    if hasattr(a, "__dataclass_fields__"):
+        for name in a.__dataclass_fields__:
+            d = _first_difference(getattr(a, name), getattr(b, name), f"{path}.{name}" if path else name)
+            if d:
+                return d
+        return None
+    if isinstance(a, np.ndarray):
+        if a.shape != b.shape:
+            return (path + ".shape", a.shape, b.shape)
+        diff = np.flatnonzero(a.view(np.uint8) != b.view(np.uint8)) if a.dtype == b.dtype else np.array([0])
+        if diff.size:
+            i = int(diff[0]) // max(a.itemsize, 1)
+            return (f"{path}[{i}]", a.reshape(-1)[i].item(), b.reshape(-1)[i].item())
+        return None
+    if isinstance(a, (list, tuple)):
+        if len(a) != len(b):
+            return (path + ".length", len(a), len(b))
+        for i, (x, y) in enumerate(zip(a, b)):
+            d = _first_difference(x, y, f"{path}[{i}]")
+            if d:
+                return d
+        return None
+    if a != b and not (isinstance(a, float) and np.isnan(a) and np.isnan(b)):
+        return (path, a, b)
+    return None
+
+
+def _mount_height(static: list, tree: dict[str, Any]) -> float:
+    for tf in static:
+        if tf.parent == "base_link":
+            return float(tf.matrix[2, 3])
+    return float(tree.get("camera", {}).get("mount_height", 1.25))
+
+
+def replay_slam(source: str | Path, output: str | Path | None, *, overrides: list[str] = (),
+                depth_source: Callable[[np.ndarray], np.ndarray] | None = None, depth_label: str = "sensor",
+                check: bool = False, progress: bool = False) -> ReplayResult:
+    """Re-run SLAM on a log's recorded sensor stream.
+
+    Args:
+        source: the recorded log.
+        output: the derived log to write (its final name; the caller makes it atomic), or None.
+        overrides: SLAM parameter overrides.
+        depth_source: RGB → depth callable replacing the recorded depth (monocular mode).
+        depth_label: how the depth source is named in the derived log's metadata.
+        check: compare every ``/slam/*`` message with the recorded one and stop at the first
+            divergence.
+        progress: a tqdm bar over frames.
+
+    Raises:
+        LogError: the source cannot be read. ReplayError: it has no sensor stream or config.
+        ConfigError: a bad override.
+    """
+    from replay.slam import Slam
+
+    source = str(source)
+    with LogReader(source, required_topics=(RGB, DEPTH, "/camera/color/camera_info")) as log:
+        meta = log.metadata()
+        tree = recorded_config(meta, source)
+        slam_cfg = resolve_slam_config(tree, list(overrides))
+        camera = log.camera()
+        static = log.first("/tf_static") if "/tf_static" in log.topics else []
+        slam = Slam(slam_cfg, camera, mount_height=_mount_height(static, tree), depth_source=depth_source)
+        n_frames = log.topics[RGB].count
+        writer = None
+        if output is not None:
+            writer = LogWriter(output, chunk_seconds=float(tree.get("recorder", {}).get("chunk_seconds", 1.0)))
+            for name in COPIED_METADATA:
+                if name in meta:
+                    writer.add_metadata(name, meta[name])
+            new_tree = dict(tree)
+            new_tree["slam"] = to_dict(slam_cfg)
+            writer.add_metadata("config", {"toml": dict_to_toml(new_tree)})
+            writer.add_metadata("replay", {
+                "source": Path(source).name, "source_sha256": sha256_file(source),
+                "overrides": json.dumps(list(overrides)), "depth": depth_label,
+                "slam_parameters": dict_to_toml({"slam": to_dict(slam_cfg)})})
+        result = ReplayResult(source=source, output=str(output) if output is not None else None,
+                              frames=0, losses=0, keyframes=0, loop_closures=0)
+        topics = [RGB, DEPTH] + [t for t in COPIED if t in log.topics]
+        if check:
+            topics += [t for t in SLAM_TOPICS if t in log.topics]
+        store = T.typestore()
+        bar = None
+        if progress:
+            from tqdm import tqdm
+            bar = tqdm(total=n_frames, unit="frame", desc=Path(source).name, disable=None, leave=False)
+        try:
+            for msg in _grouped(log.messages(topics, decode="raw")):
+                if not _process(msg, slam, writer, store, depth_source, check, result):
+                    break
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            if bar is not None:
+                bar.close()
+            if writer is not None:
+                writer.close()
+        return result
+
+
+def _grouped(messages):
+    """Messages grouped by log time: the frame's images, copies and recorded outputs."""
+    group, t = [], None
+    for m in messages:
+        if t is not None and m.log_time_ns != t:
+            yield group
+            group = []
+        t = m.log_time_ns
+        group.append(m)
+    if group:
+        yield group
+
+
+def _process(group, slam, writer, store, depth_source, check: bool, result: ReplayResult) -> bool:
+    t_ns = group[0].log_time_ns
+    by_topic: dict[str, Any] = {}
+    recorded: dict[str, Any] = {}
+    for m in group:
+        if m.topic in SLAM_TOPICS:
+            recorded[m.topic] = m
+        elif m.topic in (RGB, DEPTH):
+            by_topic[m.topic] = from_ros(store.deserialize_cdr(m.value, m.msgtype), m.msgtype)
+        elif writer is not None:
+            if m.topic not in writer.message_counts:
+                writer.register(m.topic, m.msgtype)
+            writer.write_raw(m.topic, m.value, t_ns)
+    if RGB not in by_topic:
+        return True
+    rgb = by_topic[RGB]
+    depth = by_topic.get(DEPTH)
+    out = slam.step(rgb, depth, t_ns)
+    result.frames += 1
+    result.losses, result.keyframes, result.loop_closures = out.n_losses, out.n_keyframes, out.n_loop_closures
+    msgs = slam_messages(out)
+    for topic, value in msgs:
+        if writer is not None:
+            writer.write(topic, value, t_ns)
+        if check and topic in SLAM_TOPICS:
+            mine = _encode(store, topic, value, t_ns)
+            rec = recorded.get(topic)
+            if rec is None:
+                result.divergence = Divergence(topic, t_ns, "(message)", "absent", "published")
+                return False
+            result.compared += 1
+            if bytes(rec.value) != mine:
+                a = store.deserialize_cdr(rec.value, rec.msgtype)
+                b = store.deserialize_cdr(mine, rec.msgtype)
+                d = _first_difference(a, b) or ("(bytes)", len(rec.value), len(mine))
+                result.divergence = Divergence(topic, t_ns, *d)
+                return False
+    if check:
+        published = {topic for topic, _ in msgs}
+        for topic in recorded:
+            if topic not in published:
+                result.divergence = Divergence(topic, t_ns, "(message)", "published", "absent")
+                return False
+    return True
+
+
+def _encode(store, topic: str, value: Any, t_ns: int) -> bytes:
+    from replay.log.messages import to_ros
+    spec = T.TOPICS[topic]
+    return bytes(store.serialize_cdr(to_ros(value, spec.msgtype, t_ns, spec.frame_id), spec.msgtype))

@@ -1,0 +1,411 @@
+"""The SLAM front end and back end: one ``Slam.step`` per RGB-D frame.
+
+Map frame: the robot's base_link at the first frame (on the floor), so the first
+pose is the identity.  Estimates are constrained to SE(2): odometry's 6-DoF result
+is projected to (x, y, yaw) because the robot drives on a floor and the camera
+height is known; the out-of-plane remainder serves as a failure signal.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from replay.camera import PinholeCamera
+from replay.geometry import matrix_to_se2, se2_to_matrix
+from replay.grid import OccupancyGrid
+from replay.slam import features as feat
+from replay.slam.config import SlamConfig
+from replay.slam.errors import SlamError
+from replay.slam.graph import Edge, PoseGraph
+from replay.slam.mapping import GlobalGrid, Scan, ScanBuilder
+from replay.slam.odometry import Odometry, Registration, make_rgbd, pin_threads
+
+# standard deviations of graph edges (m, rad): odometry per keyframe step, loops, resets
+_ODOM_SIGMA = (0.02, math.radians(1.0))
+_LOOP_SIGMA = (0.03, math.radians(1.5))
+_RESET_SIGMA = (1.0, math.radians(30.0))
+# every n-th lost frame also tries appearance (ORB + PnP) against all keyframes
+_APPEARANCE_EVERY = 3
+
+
+class Tracking(str, Enum):
+    """Tracking state of one frame."""
+
+    OK = "ok"
+    LOST = "lost"
+    RELOCALISED = "relocalised"
+
+
+@dataclass
+class SlamOutput:
+    """What one SLAM step estimated.
+
+    ``pose`` is base_link in the SLAM map frame (4×4); while lost it holds the last
+    good pose.  ``grid`` is set only on the steps at ``Rtabmap/DetectionRate``.
+    """
+
+    t_ns: int
+    pose: np.ndarray
+    pose2d: tuple[float, float, float]
+    tracking: Tracking
+    fitness: float
+    inlier_rmse: float
+    n_keyframes: int
+    n_loop_closures: int
+    n_losses: int
+    is_keyframe: bool
+    grid: OccupancyGrid | None = None
+
+    @property
+    def lost(self) -> bool:
+        return self.tracking == Tracking.LOST
+
+
+@dataclass
+class _Keyframe:
+    id: int
+    t_ns: int
+    rgbd: object
+    rgb: np.ndarray
+    depth: np.ndarray
+    scan: Scan
+    path_m: float                         # distance travelled when it was taken
+    features: feat.Features | None = field(default=None, repr=False)
+
+
+def _planar_delta(T: np.ndarray) -> tuple[float, float]:
+    """(translation m, |rotation| rad) of a planar transform."""
+    x, y, yaw = matrix_to_se2(T)
+    return math.hypot(x, y), abs(yaw)
+
+
+class Slam:
+    """RGB-D visual SLAM (a Python stand-in for RTAB-Map).
+
+    Args:
+        config: parameters (RTAB-Map names).
+        camera: intrinsics of the images passed to :meth:`step`.
+        mount_height: camera height above the floor (m).
+        depth_source: optional callable ``rgb -> depth`` (metres, H×W) used in place of
+            sensor depth, e.g. a depth network.
+
+    Raises:
+        SlamError: a camera of impossible size.
+    """
+
+    def __init__(self, config: SlamConfig, camera: PinholeCamera, mount_height: float = 1.25,
+                 depth_source: Callable[[np.ndarray], np.ndarray] | None = None):
+        if camera.width < 16 or camera.height < 16:
+            raise SlamError(f"camera {camera.width}x{camera.height} is too small for SLAM")
+        if depth_source is not None and not callable(depth_source):
+            raise SlamError("depth_source must be a callable rgb -> depth")
+        pin_threads()
+        self.cfg = config
+        self.camera = camera
+        self.mount_height = float(mount_height)
+        self.depth_source = depth_source
+        c = config
+        self.odom = Odometry(camera, mount_height, c.odom_strategy, c.odom_depth_max, c.odom_iterations,
+                             c.odom_planar)
+        self.scans = ScanBuilder(camera, mount_height, c.grid_cell_size, c.grid_range_min, c.grid_range_max,
+                                 c.grid_min_obstacle_height, c.grid_max_obstacle_height, c.grid_decimation,
+                                 c.grid_ray_tracing)
+        self.grid = GlobalGrid(c.grid_cell_size, c.grid_occupied_ratio)
+        self.graph = PoseGraph()
+        self.keyframes: list[_Keyframe] = []
+        self._orb = cv2.ORB_create(nfeatures=c.vis_max_features, edgeThreshold=15, patchSize=15)
+        self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
+        self._ref = -1                       # keyframe the current frame is tracked against
+        self._T_ref_cur = np.eye(4)          # current base_link in the reference keyframe
+        self._velocity = np.eye(4)           # last frame-to-frame motion (constant-velocity guess)
+        self._pose = np.eye(4)
+        self._path_m = 0.0
+        self._lost_frames = 0
+        self._state = Tracking.OK
+        self.n_losses = 0
+        self.n_loop_closures = 0
+        self._next_grid_ns: int | None = None
+        self._period_ns = int(round(1e9 / c.detection_rate))
+
+    # -- public --------------------------------------------------------------------------------
+    @property
+    def pose(self) -> np.ndarray:
+        """The current estimate of base_link in the map frame (4×4)."""
+        return self._pose.copy()
+
+    def keyframe_poses(self) -> list[np.ndarray]:
+        """Optimised poses of all keyframes."""
+        return [p.copy() for p in self.graph.poses]
+
+    def map(self) -> OccupancyGrid | None:
+        """The occupancy grid fused so far (also emitted in :attr:`SlamOutput.grid`)."""
+        return self.grid.to_grid()
+
+    def step(self, rgb: np.ndarray, depth: np.ndarray | None, t_ns: int) -> SlamOutput:
+        """Process one RGB-D frame.
+
+        Args:
+            rgb: uint8 (H, W, 3) image matching the camera.
+            depth: float32/float64 metres or uint16 millimetres (H, W); 0, NaN and
+                non-finite pixels are missing.  Ignored (may be None) with a depth source.
+            t_ns: simulated time of the frame (ns), non-decreasing.
+
+        Returns:
+            The estimate for this frame.
+
+        Raises:
+            SlamError: images of the wrong shape or dtype, or a failing depth source.
+        """
+        rgb, depth = self._validate(rgb, depth)
+        cur = make_rgbd(rgb, depth)
+        depth_ok = np.count_nonzero(depth) >= self.cfg.odom_min_depth_ratio * depth.size
+        fitness, rmse, is_kf = 0.0, 0.0, False
+        if not self.keyframes:
+            if depth_ok:
+                self._add_keyframe(t_ns, cur, rgb, depth, np.eye(4), None)
+                fitness, is_kf = 1.0, True
+                self._state = Tracking.OK
+            else:
+                self._enter_lost()
+        elif self._state != Tracking.LOST:
+            reg = self._track(cur, depth_ok)
+            fitness, rmse = reg.fitness, reg.inlier_rmse
+            if self._plausible(reg, self._guess()):
+                self._accept(reg)
+                is_kf = self._maybe_keyframe(t_ns, cur, rgb, depth, reg)
+                self._state = Tracking.OK
+            else:
+                self._enter_lost()
+        else:
+            self._lost_frames += 1
+            reg = self._relocalise(cur, rgb, depth) if depth_ok else None
+            if reg is not None:
+                fitness, rmse = reg.fitness, reg.inlier_rmse
+                self._state = Tracking.RELOCALISED
+                self._lost_frames = 0
+            elif depth_ok and 0 < self.cfg.odom_reset_countdown <= self._lost_frames:
+                self._reset(t_ns, cur, rgb, depth)
+                fitness, is_kf = 1.0, True
+        grid = None
+        if self._next_grid_ns is None:
+            self._next_grid_ns = int(t_ns)
+        if t_ns >= self._next_grid_ns:
+            grid = self.grid.to_grid()
+            while self._next_grid_ns <= t_ns:
+                self._next_grid_ns += self._period_ns
+        return SlamOutput(
+            t_ns=int(t_ns), pose=self._pose.copy(), pose2d=matrix_to_se2(self._pose), tracking=self._state,
+            fitness=float(fitness), inlier_rmse=float(rmse), n_keyframes=len(self.keyframes),
+            n_loop_closures=self.n_loop_closures, n_losses=self.n_losses, is_keyframe=is_kf, grid=grid)
+
+    # -- input -----------------------------------------------------------------------------------
+    def _validate(self, rgb: np.ndarray, depth: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        cam = self.camera
+        if not isinstance(rgb, np.ndarray) or rgb.dtype != np.uint8 or rgb.shape != (cam.height, cam.width, 3):
+            raise SlamError(f"rgb must be a uint8 array of shape ({cam.height}, {cam.width}, 3), got "
+                            f"{getattr(rgb, 'dtype', type(rgb).__name__)} {getattr(rgb, 'shape', '')}")
+        if self.depth_source is not None:
+            try:
+                depth = self.depth_source(rgb)
+            except Exception as err:  # the depth source is user code: name it in one message
+                raise SlamError(f"depth source failed: {err}") from err
+        if not isinstance(depth, np.ndarray) or depth.shape != (cam.height, cam.width):
+            raise SlamError(f"depth must be an array of shape ({cam.height}, {cam.width}), got "
+                            f"{getattr(depth, 'shape', type(depth).__name__)}")
+        if depth.dtype == np.uint16:
+            d = depth.astype(np.float32) * np.float32(1e-3)
+        elif depth.dtype in (np.float32, np.float64):
+            d = depth.astype(np.float32)
+        else:
+            raise SlamError(f"depth must be float32/float64 metres or uint16 millimetres, got {depth.dtype}")
+        d = np.where(np.isfinite(d) & (d > 0), d, np.float32(0.0)).astype(np.float32)
+        return np.ascontiguousarray(rgb), d
+
+    # -- tracking --------------------------------------------------------------------------------
+    def _guess(self) -> np.ndarray:
+        return self._T_ref_cur @ self._velocity
+
+    def _track(self, cur, depth_ok: bool) -> Registration:
+        guess = self._guess()
+        if not depth_ok:
+            return Registration(guess, 0.0, 0.0, 0.0, False)
+        target = self.keyframes[self._ref].rgbd
+        reg = self.odom.register(cur, target, guess)
+        fb = self.cfg.odom_fallback_strategy
+        if fb != "none" and fb != self.cfg.odom_strategy and not self._plausible(reg, guess):
+            reg = self.odom.register(cur, target, guess, fb)
+        return reg
+
+    def _plausible(self, reg: Registration, guess: np.ndarray, min_fitness: float | None = None) -> bool:
+        """Open3D reports success even when it failed: judge fitness, RMSE and motion ourselves."""
+        c = self.cfg
+        if not reg.solved or reg.fitness < (c.odom_min_fitness if min_fitness is None else min_fitness):
+            return False
+        if reg.inlier_rmse > c.odom_max_rmse or reg.out_of_plane > c.odom_max_out_of_plane:
+            return False
+        dt, dr = _planar_delta(np.linalg.inv(guess) @ reg.T)
+        return dt <= c.odom_max_translation and dr <= math.radians(c.odom_max_rotation)
+
+    def _accept(self, reg: Registration) -> None:
+        prev = self._pose
+        self._T_ref_cur = reg.T
+        self._pose = self.graph.poses[self._ref] @ reg.T
+        self._velocity = np.linalg.inv(prev) @ self._pose
+        self._path_m += _planar_delta(self._velocity)[0]
+
+    def _enter_lost(self) -> None:
+        if self._state != Tracking.LOST:
+            self.n_losses += 1
+        self._state = Tracking.LOST
+        self._lost_frames = 0
+        self._velocity = np.eye(4)
+
+    def _maybe_keyframe(self, t_ns: int, cur, rgb, depth, reg: Registration) -> bool:
+        c = self.cfg
+        dt, dr = _planar_delta(reg.T)
+        if not (reg.fitness < c.odom_keyframe_thr or dt > c.odom_keyframe_translation
+                or dr > math.radians(c.odom_keyframe_rotation)):
+            return False
+        self._add_keyframe(t_ns, cur, rgb, depth, self._pose, Edge(self._ref, -1, reg.T, *_ODOM_SIGMA, False))
+        self._detect_loop()
+        return True
+
+    def _add_keyframe(self, t_ns: int, cur, rgb, depth, pose: np.ndarray, edge: Edge | None) -> None:
+        kf = _Keyframe(len(self.keyframes), int(t_ns), cur, rgb, depth, self.scans.build(depth), self._path_m)
+        self.keyframes.append(kf)
+        self.graph.add_node(pose)
+        if edge is not None:
+            edge.j = kf.id
+            self.graph.add_edge(edge)
+        self.grid.add(kf.scan, pose)
+        self._ref = kf.id
+        self._T_ref_cur = np.eye(4)
+        self._pose = pose.copy()
+
+    def _reset(self, t_ns: int, cur, rgb, depth) -> None:
+        """Odom/ResetCountdown: restart tracking at the last good pose, weakly tied to the graph."""
+        T = np.linalg.inv(self.graph.poses[self._ref]) @ self._pose
+        self._add_keyframe(t_ns, cur, rgb, depth, self._pose, Edge(self._ref, -1, T, *_RESET_SIGMA, False))
+        self._state = Tracking.OK
+        self._lost_frames = 0
+
+    # -- relocalisation ----------------------------------------------------------------------------
+    def _features(self, kf: _Keyframe) -> feat.Features:
+        if kf.features is None:
+            kf.features = feat.extract(self._orb, kf.rgb, kf.depth, self.camera)
+        return kf.features
+
+    def _pnp_guess(self, query: feat.Features, kf: _Keyframe) -> tuple[np.ndarray | None, int]:
+        """Planar pose of the query frame in keyframe ``kf``'s base_link by ORB + PnP."""
+        pairs = feat.match(self._matcher, query, self._features(kf))
+        if len(pairs) < self.cfg.vis_min_inliers:
+            return None, len(pairs)
+        T_opt, n = feat.solve_pnp(query, self._features(kf), pairs, self.camera, self.cfg.vis_pnp_reprojection_error)
+        if T_opt is None or n < self.cfg.vis_min_inliers:
+            return None, n
+        T = self.odom.T_bc @ T_opt @ self.odom.T_cb
+        return se2_to_matrix(*matrix_to_se2(T)), n
+
+    def _verify(self, cur, kf: _Keyframe, guess: np.ndarray) -> Registration | None:
+        c = self.cfg
+        reg = self.odom.register(cur, kf.rgbd, guess)
+        if not reg.solved or reg.fitness < c.reloc_min_fitness or reg.inlier_rmse > c.odom_max_rmse \
+                or reg.out_of_plane > c.odom_max_out_of_plane:
+            return None
+        return reg
+
+    def _relocalise(self, cur, rgb, depth) -> Registration | None:
+        """Register the lost frame against keyframes near the last good pose, then by appearance."""
+        c = self.cfg
+        last = self._pose
+        tried: set[int] = set()
+        near = []
+        for kf in self.keyframes:
+            d = np.linalg.inv(self.graph.poses[kf.id]) @ last
+            dt, dr = _planar_delta(d)
+            if dt <= c.reloc_radius:
+                near.append((dt + 0.5 * dr, kf.id, d))
+        near.sort(key=lambda r: (r[0], r[1]))
+        for _, kid, guess in near[:c.reloc_max_candidates]:
+            tried.add(kid)
+            reg = self._verify(cur, self.keyframes[kid], guess)
+            if reg is not None:
+                return self._relocalised(kid, reg)
+        if self._lost_frames % _APPEARANCE_EVERY:
+            return None
+        query = feat.extract(self._orb, rgb, depth, self.camera)
+        if len(query.descriptors) < c.vis_min_inliers:
+            return None
+        ranked = []
+        for kf in self.keyframes:
+            n = len(feat.match(self._matcher, query, self._features(kf)))
+            if n >= c.vis_min_inliers and kf.id not in tried:
+                ranked.append((-n, kf.id))
+        ranked.sort()
+        for _, kid in ranked[:c.reloc_max_candidates]:
+            guess, _ = self._pnp_guess(query, self.keyframes[kid])
+            if guess is None:
+                continue
+            reg = self._verify(cur, self.keyframes[kid], guess)
+            if reg is not None:
+                return self._relocalised(kid, reg)
+        return None
+
+    def _relocalised(self, kid: int, reg: Registration) -> Registration:
+        self._ref = kid
+        self._T_ref_cur = reg.T
+        self._pose = self.graph.poses[kid] @ reg.T
+        self._velocity = np.eye(4)
+        return reg
+
+    # -- loop closure ------------------------------------------------------------------------------
+    def _detect_loop(self) -> None:
+        """Register the new keyframe against older keyframes near it; accept a consistent loop."""
+        c = self.cfg
+        if not (c.loop_closure and c.proximity_by_space):
+            return
+        new = self.keyframes[-1]
+        P = self.graph.poses
+        best = None
+        for kf in self.keyframes[: max(0, new.id - c.proximity_min_age + 1)]:
+            d = np.linalg.inv(P[kf.id]) @ P[new.id]
+            dt, dr = _planar_delta(d)
+            if dt <= c.proximity_max_distance and dr <= math.radians(c.proximity_angle):
+                score = dt + 0.5 * dr
+                if best is None or score < best[0]:
+                    best = (score, kf.id, d)
+        if best is None:
+            return
+        _, kid, guess = best
+        reg = self._verify(new.rgbd, self.keyframes[kid], guess)
+        if reg is None:
+            return
+        travelled = new.path_m - self.keyframes[kid].path_m
+        ct, cr = _planar_delta(np.linalg.inv(guess) @ reg.T)
+        if ct > 0.05 + c.loop_max_correction * travelled or cr > math.radians(5.0) + 0.02 * travelled:
+            return
+        edge = Edge(kid, new.id, reg.T, *_LOOP_SIGMA, True)
+        self.graph.add_edge(edge)
+        poses = self.graph.optimise()
+        worst = max(self.graph.edge_error(e, poses) for e in self.graph.edges)
+        if c.optimize_max_error > 0 and worst > c.optimize_max_error:
+            self.graph.edges.pop()
+            return
+        self._apply(poses)
+        self.n_loop_closures += 1
+
+    def _apply(self, poses: list[np.ndarray]) -> None:
+        """Move keyframes (and their scans in the grid) to optimised poses."""
+        for kf, old, new in zip(self.keyframes, self.graph.poses, poses):
+            dt, dr = _planar_delta(np.linalg.inv(old) @ new)
+            if dt > 1e-3 or dr > 1e-4:
+                self.grid.add(kf.scan, old, -1)
+                self.grid.add(kf.scan, new, +1)
+        self.graph.poses = [p.copy() for p in poses]
+        self._pose = self.graph.poses[self._ref] @ self._T_ref_cur

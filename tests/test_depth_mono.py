@@ -1,0 +1,63 @@
+"""Monocular mode: the network as SLAM's depth source (``load_depth_source``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from depth_samples import walk_log
+from replay.depth import DepthError, ModelConfig, TrainConfig, load_depth_source, train_depth, write_dataset
+from replay.log import LogReader
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    d = tmp_path_factory.mktemp("mono")
+    log = walk_log(d / "walk.mcap", "bench31/03", frames=10, seed=1, size=(80, 60))
+    write_dataset([log], d / "ds", val_frac=0, test_frac=0)
+    train_depth(d / "ds", d / "net.pt", cfg=TrainConfig(epochs=1, batch_size=5),
+                model_cfg=ModelConfig(height=64, width=64, width_mult=0.25), progress=False, plot=False)
+    yield log, d / "net.pt"
+    torch.set_num_threads(old)
+
+
+def test_depth_source_returns_metres_at_the_camera_size_deterministically(setup):
+    _, ckpt = setup
+    src = load_depth_source(ckpt, device="cpu")
+    rng = np.random.default_rng(0)
+    for h, w in [(60, 80), (120, 160), (64, 64)]:
+        rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+        d = src(rgb)
+        assert d.shape == (h, w) and d.dtype == np.float32
+        assert float(d.min()) >= src.cfg.min_depth and float(d.max()) <= src.cfg.max_depth
+        assert src(rgb).tobytes() == d.tobytes()
+    assert load_depth_source(ckpt, device="cpu")(rgb).tobytes() == d.tobytes()
+
+
+def test_depth_source_refuses_what_is_not_an_rgb_image(setup):
+    src = load_depth_source(setup[1], device="cpu")
+    with pytest.raises(DepthError, match=r"\(H, W, 3\) uint8"):
+        src(np.zeros((60, 80), np.float32))
+    with pytest.raises(DepthError, match="too small"):
+        src(np.zeros((4, 4, 3), np.uint8))
+
+
+def test_monocular_replay_runs_slam_on_predicted_depth_end_to_end(setup):
+    from replay.slam import Slam, SlamConfig
+
+    log, ckpt = setup
+    src = load_depth_source(ckpt, device="cpu")
+    calls = []
+
+    def depth_source(rgb):
+        calls.append(rgb.shape)
+        return src(rgb)
+
+    with LogReader(log) as r:
+        slam = Slam(SlamConfig(), r.camera(), depth_source=depth_source)
+        outs = [slam.step(m.value, None, m.log_time_ns) for m in r.messages("/camera/color/image_raw")]
+    assert len(outs) == 10 and calls == [(60, 80, 3)] * 10
+    assert all(np.isfinite(o.pose).all() for o in outs)

@@ -1,0 +1,103 @@
+"""Replay from logs: the fidelity check, re-runs with other parameters, and evaluation reports."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import pyarrow.parquet as pq
+import pytest
+
+from replay.log import LogReader
+from replay.metrics.coverage import CHECKPOINTS_S
+from replay.slam.replay import replay_slam
+
+
+def _replay(*args):
+    return subprocess.run([sys.executable, "-m", "replay.cli", *args], capture_output=True, text=True)
+
+
+def test_replay_with_recorded_parameters_is_bit_identical(recorded_log):
+    res = replay_slam(recorded_log, None, check=True)
+    assert res.divergence is None
+    assert res.frames == 80 and res.compared >= 160
+
+
+def test_fidelity_check_names_the_first_divergence(recorded_log, tmp_path):
+    # a log whose recorded configuration says one thing while its SLAM outputs came from another
+    from replay.log import LogWriter
+    tampered = tmp_path / "tampered.mcap"
+    with LogReader(recorded_log) as src, LogWriter(tampered) as dst:
+        meta = src.metadata()
+        for name, rec in meta.items():
+            if name == "config":
+                rec = {"toml": rec["toml"].replace('"Grid/RangeMax" = 4.0', '"Grid/RangeMax" = 2.5')}
+            if name != "rosbag2":
+                dst.add_metadata(name, rec)
+        for m in src.messages(decode="raw"):
+            if m.topic not in dst.message_counts:
+                dst.register(m.topic, m.msgtype)
+            dst.write_raw(m.topic, m.value, m.log_time_ns)
+    res = replay_slam(tampered, None, check=True)
+    assert res.divergence is not None
+    assert res.divergence.topic == "/slam/map"
+    r = _replay("slam", str(tampered), "--check")
+    assert r.returncode == 2 and "first divergence: /slam/map" in r.stderr
+
+
+def test_replay_with_another_cell_size_writes_a_derived_log(recorded_log, tmp_path):
+    out = tmp_path / "derived.mcap"
+    r = _replay("slam", str(recorded_log), "--set", "Grid/CellSize=0.1", "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    with LogReader(out) as log:
+        meta = log.metadata()
+        grid = None
+        for m in log.messages("/slam/map"):
+            grid = m.value
+        assert {"/slam/odom", "/slam/status", "/slam/map", "/ground_truth/map", "/tf_static"} <= set(log.topics)
+    assert grid.resolution == pytest.approx(0.1)
+    import hashlib
+    assert meta["replay"]["source_sha256"] == hashlib.sha256(recorded_log.read_bytes()).hexdigest()
+    assert '"Grid/CellSize" = 0.1' in meta["replay"]["slam_parameters"]
+    r = _replay("slam", str(recorded_log), "--set", "Grid/CellSize=0.2", "-o", str(out))
+    assert r.returncode == 2 and "--force" in r.stderr
+
+
+def test_unknown_slam_parameter_is_named(recorded_log, tmp_path):
+    r = _replay("slam", str(recorded_log), "--set", "Grid/CelSize=0.1", "-o", str(tmp_path / "o.mcap"))
+    assert r.returncode == 2
+    assert "Grid/CelSize" in r.stderr and "Grid/CellSize" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o.mcap").exists()
+
+
+def test_eval_writes_the_report_with_the_issue_keys(recorded_log, tmp_path):
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    shutil.copy(recorded_log, logs / "a.mcap")
+    r = _replay("eval", str(logs), "-o", str(tmp_path / "report"))
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "report" / "summary.json").read_text())
+    e = summary["orient"]
+    for key in ("losses", "finished", "n_scenes", "finish_time_s", "coverage_rel_small", "coverage_rel_large"):
+        assert key in e
+    assert set(e["coverage_rel_small"]) == {str(c) for c in CHECKPOINTS_S}
+    table = pq.read_table(tmp_path / "report" / "sessions.parquet").to_pylist()
+    assert len(table) == 1 and table[0]["scene"] == "bench31/03"
+    # coverage never decreases between checkpoints of an exploring robot by more than map noise
+    rel = [table[0][f"coverage_rel_{c}"] for c in CHECKPOINTS_S]
+    assert rel[0] > 0.3 and rel[-1] >= rel[0] - 0.05
+    assert "| Orientation coef |" in (tmp_path / "report" / "table.md").read_text()
+    assert (tmp_path / "report" / "coverage_small.png").stat().st_size > 1000
+
+
+def test_eval_refuses_an_existing_report_and_bad_inputs(tmp_path):
+    (tmp_path / "report").mkdir()
+    r = _replay("eval", str(tmp_path), "-o", str(tmp_path / "report"))
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    (tmp_path / "bad.mcap").write_bytes(b"\x89PNG\r\n\x1a\n" + b"0" * 100)
+    r = _replay("eval", str(tmp_path / "bad.mcap"), "-o", str(tmp_path / "r2"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert not (tmp_path / "r2").exists()

@@ -118,6 +118,45 @@ def _cmd_session(args: argparse.Namespace) -> int:
     return 130 if result.interrupted else 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from recorder.config import make_config
+    from recorder.sim.suites import load_suite, resolve_scene
+    from recorder.sweep import make_jobs, run_sweep
+
+    if args.suite:
+        refs = load_suite(args.suite)
+        if args.scenes:
+            wanted = {s.strip() for s in args.scenes.split(",")}
+            refs = [r for r in refs if r.id in wanted or r.id.split("/")[1] in wanted]
+            if not refs:
+                raise VslamError(f"--scenes {args.scenes!r} selects no scene of suite {args.suite}")
+        scenes = [r.id for r in refs]
+    elif args.scenes:
+        scenes = [resolve_scene(s.strip()).id for s in args.scenes.split(",")]
+    else:
+        raise VslamError("give --suite SUITE or --scenes ID,ID,...")
+    if args.duration <= 0 or not math.isfinite(args.duration):
+        raise VslamError(f"--duration must be a positive number of seconds, got {args.duration:g}")
+    if args.jobs < 1:
+        raise VslamError(f"-j must be at least 1, got {args.jobs}")
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    for v in variants:  # validate the overrides once, before any job starts
+        make_config(v, list(args.set))
+    jobs = make_jobs(scenes, variants, args.repeats, mode=args.mode, duration=args.duration,
+                     seed0=args.seed, overrides=args.set, depth_model=args.depth_model)
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise VslamError(f"output {out} exists and is not a folder")
+    res = run_sweep(jobs, out, workers=args.jobs, backend=args.backend, address=args.address,
+                    retries=args.retries, progress=not args.quiet)
+    for r in res.results:
+        if r.status == "failed":
+            print(f"failed: {r.name} after {r.attempts} attempt(s): {r.error}", file=sys.stderr)
+    print(f"sweep {out}: {len(jobs)} jobs: {res.count('done')} done, {res.count('skipped')} skipped, "
+          f"{res.count('failed')} failed")
+    return 1 if res.count("failed") else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="vslam-record", description="Record closed-loop exploration sessions in simulation.")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -147,6 +186,23 @@ def build_parser() -> argparse.ArgumentParser:
     se.add_argument("--force", action="store_true", help="overwrite an existing output")
     se.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     se.set_defaults(func=_cmd_session)
+    sw = sub.add_parser("sweep", help="many sessions: scenes x variants x repeats, resumable, local or Ray")
+    sw.add_argument("--suite", help="scene suite, e.g. bench31")
+    sw.add_argument("--scenes", help="comma-separated scene ids, or member numbers of --suite (01,05)")
+    sw.add_argument("--variants", default="base,bump,expand,orient", help="comma-separated variants")
+    sw.add_argument("--repeats", type=int, default=1, help="repeats per scene and variant (seeds differ)")
+    sw.add_argument("--seed", type=int, default=0, help="seed of repeat 0; repeat r uses seed + r")
+    sw.add_argument("--mode", default="rgbd", choices=("rgbd", "mono"))
+    sw.add_argument("--depth-model", default=None, help="depth network checkpoint (mono mode)")
+    sw.add_argument("--duration", type=float, default=240.0, help="session length, simulated seconds")
+    sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="configuration override")
+    sw.add_argument("-j", "--jobs", type=int, default=1, help="sessions at once")
+    sw.add_argument("--backend", default="local", choices=("local", "ray"))
+    sw.add_argument("--address", default=None, help="Ray cluster address (ray backend)")
+    sw.add_argument("--retries", type=int, default=2, help="retries of a crashed session")
+    sw.add_argument("-o", "--output", required=True, help="sweep folder (logs and manifest.json)")
+    sw.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=_cmd_sweep)
     return p
 
 

@@ -1,0 +1,214 @@
+"""Many sessions: scenes × variants × repeats, on a local process pool or on Ray.
+
+A sweep is a folder: ``manifest.json`` lists every job, and each job leaves one log
+named after its scene, variant, mode, repeat and seed.  It is resumable: a job whose
+log exists and is complete is skipped; anything else is run again.  A log is written
+under a hidden temporary name and renamed when complete, so a log under its final
+name is always whole.  Each attempt runs ``vslam-record session`` in a fresh process,
+so a crash (even a segfault) costs one attempt, not the sweep.
+
+The job function :func:`run_job` is the same for both backends; on Ray it is the
+body of a remote task, and the output folder must then be storage that every node
+mounts at the same path (NFS, a cluster file system).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable
+
+from replay.errors import VslamError
+
+MANIFEST = "manifest.json"
+
+
+class SweepError(VslamError):
+    """A sweep cannot be set up (bad suite, variant, folder or backend)."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """One session of a sweep."""
+
+    scene: str
+    variant: str
+    mode: str
+    repeat: int
+    seed: int
+    duration: float
+    overrides: tuple[str, ...] = ()
+    depth_model: str | None = None
+
+    @property
+    def name(self) -> str:
+        """File name: scene, variant, mode, repeat and seed, e.g. ``bench31-03_orient_rgbd_r0_s0.mcap``."""
+        scene = self.scene.replace("/", "-").replace(":", "-")
+        return f"{scene}_{self.variant}_{self.mode}_r{self.repeat}_s{self.seed}.mcap"
+
+
+@dataclass
+class JobResult:
+    """How a job ended: ``done``, ``skipped`` or ``failed`` (with the last error)."""
+
+    name: str
+    status: str
+    attempts: int = 0
+    error: str = ""
+    summary: str = ""
+
+
+@dataclass
+class SweepResult:
+    results: list[JobResult] = field(default_factory=list)
+
+    def count(self, status: str) -> int:
+        return sum(r.status == status for r in self.results)
+
+
+def make_jobs(scenes: Iterable[str], variants: Iterable[str], repeats: int, mode: str = "rgbd",
+              duration: float = 240.0, seed0: int = 0, overrides: Iterable[str] = (),
+              depth_model: str | None = None) -> list[Job]:
+    """The jobs of a sweep, in a fixed order (scene, variant, repeat); repeat r has seed ``seed0 + r``."""
+    from recorder.config import VARIANTS
+    variants = list(variants)
+    for v in variants:
+        if v not in VARIANTS:
+            raise SweepError(f"unknown variant {v!r}: valid variants: {', '.join(VARIANTS)}")
+    if repeats < 1:
+        raise SweepError(f"--repeats must be at least 1, got {repeats}")
+    if mode == "mono" and not depth_model:
+        raise SweepError("--mode mono needs --depth-model CKPT")
+    return [Job(scene=s, variant=v, mode=mode, repeat=r, seed=seed0 + r, duration=float(duration),
+                overrides=tuple(overrides), depth_model=depth_model)
+            for s in scenes for v in variants for r in range(repeats)]
+
+
+def write_manifest(out_dir: Path, jobs: list[Job]) -> None:
+    """Write ``manifest.json`` atomically (same jobs → same bytes)."""
+    data = {"format": 1, "jobs": [dict(asdict(j), name=j.name, overrides=list(j.overrides)) for j in jobs]}
+    tmp = out_dir / f".{MANIFEST}.tmp"
+    tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, out_dir / MANIFEST)
+
+
+def is_complete(path: Path) -> bool:
+    """Whether a log exists and has its summary (a finished recording)."""
+    if not path.is_file():
+        return False
+    import warnings
+
+    from replay.log import LogReader
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with LogReader(path, warn=False) as log:
+                return log.complete
+    except VslamError:
+        return False
+
+
+def run_job(job: Job, out_dir: str, retries: int = 2, timeout_s: float | None = None) -> JobResult:
+    """Run one job (skipping it if its complete log exists), retrying a crash ``retries`` times.
+
+    This is the job function of both backends.
+    """
+    out = Path(out_dir)
+    final = out / job.name
+    if is_complete(final):
+        return JobResult(job.name, "skipped")
+    tmp = out / f".{job.name}.partial"
+    argv = [sys.executable, "-m", "recorder.cli", "session", "--scene", job.scene, "--variant", job.variant,
+            "--mode", job.mode, "--duration", repr(job.duration), "--seed", str(job.seed), "-o", str(tmp),
+            "--force", "-q"]
+    if job.depth_model:
+        argv += ["--depth-model", job.depth_model]
+    for o in job.overrides:
+        argv += ["--set", o]
+    error = ""
+    for attempt in range(1, retries + 2):
+        try:
+            proc = subprocess.run(argv, capture_output=True, text=True, timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            error = f"timed out after {timeout_s:g} s"
+            continue
+        if proc.returncode == 0 and is_complete(tmp):
+            os.replace(tmp, final)
+            lines = proc.stdout.strip().splitlines()
+            return JobResult(job.name, "done", attempt, summary=lines[0] if lines else "")
+        err_lines = proc.stderr.strip().splitlines()
+        error = err_lines[-1] if err_lines else f"exit code {proc.returncode}"
+        if proc.returncode == 2:  # a user error (bad scene, bad parameter): retrying cannot help
+            break
+    tmp.unlink(missing_ok=True)
+    return JobResult(job.name, "failed", attempt, error=error)
+
+
+def run_sweep(jobs: list[Job], out_dir: str | Path, *, workers: int = 1, backend: str = "local",
+              address: str | None = None, retries: int = 2, timeout_s: float | None = None,
+              progress: bool = True, on_result: Callable[[JobResult], None] | None = None) -> SweepResult:
+    """Run every job of a sweep; return how each ended.
+
+    Raises:
+        SweepError: an unknown backend, or Ray asked for but not installed.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_manifest(out, jobs)
+    from tqdm import tqdm
+    bar = tqdm(total=len(jobs), unit="job", desc="sweep", disable=None if progress else True)
+    result = SweepResult()
+
+    def done(r: JobResult) -> None:
+        result.results.append(r)
+        bar.update(1)
+        bar.set_postfix(done=result.count("done"), skipped=result.count("skipped"), failed=result.count("failed"))
+        if on_result:
+            on_result(r)
+
+    try:
+        if backend == "local":
+            from concurrent.futures import ThreadPoolExecutor, as_completed
+            # threads suffice: every attempt is its own process
+            with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+                futures = [pool.submit(run_job, j, str(out), retries, timeout_s) for j in jobs]
+                for f in as_completed(futures):
+                    done(f.result())
+        elif backend == "ray":
+            _run_ray(jobs, out, workers, address, retries, timeout_s, done)
+        else:
+            raise SweepError(f"unknown backend {backend!r}: valid backends: local, ray")
+    finally:
+        bar.close()
+    order = {j.name: i for i, j in enumerate(jobs)}
+    result.results.sort(key=lambda r: order.get(r.name, 0))
+    return result
+
+
+def _run_ray(jobs, out: Path, workers: int, address: str | None, retries: int, timeout_s, done) -> None:
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    try:
+        import ray
+    except ImportError as err:
+        raise SweepError("the ray backend needs Ray: pip install 'vslam-explore[ray]'") from err
+    started = False
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
+        started = True
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(run_job)
+        pending = [task.remote(j, str(out.resolve()), retries, timeout_s) for j in jobs]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            for ref in ready:
+                done(ray.get(ref))
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,73 @@
+"""Sweeps: naming, resuming, retries, atomic logs, and the Ray backend running the same jobs."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from recorder.sweep import Job, is_complete, make_jobs, run_job, run_sweep
+
+SCENES = ["bench31/01", "bench31/03"]
+
+
+def test_job_names_encode_scene_variant_mode_repeat_and_seed():
+    jobs = make_jobs(SCENES, ["base", "orient"], 2, duration=3, seed0=10)
+    assert len(jobs) == 8
+    assert jobs[0].name == "bench31-01_base_rgbd_r0_s10.mcap"
+    assert jobs[-1].name == "bench31-03_orient_rgbd_r1_s11.mcap"
+    assert len({j.name for j in jobs}) == 8
+
+
+def test_a_sweep_writes_a_manifest_and_one_complete_log_per_job_then_resumes(tmp_path):
+    jobs = make_jobs(SCENES, ["orient"], 1, duration=2)
+    res = run_sweep(jobs, tmp_path, workers=2, progress=False)
+    assert res.count("done") == 2
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert [j["name"] for j in manifest["jobs"]] == [j.name for j in jobs]
+    assert all(is_complete(tmp_path / j.name) for j in jobs)
+    # a torn log (a crash mid-write) is redone; a complete one is skipped
+    torn = tmp_path / jobs[1].name
+    data = torn.read_bytes()
+    torn.write_bytes(data[: len(data) // 2])
+    res = run_sweep(jobs, tmp_path, workers=1, progress=False)
+    assert [r.status for r in res.results] == ["skipped", "done"]
+    assert is_complete(torn)
+    assert not list(tmp_path.glob(".*partial*"))
+
+
+def test_a_hanging_job_is_retried_a_bounded_number_of_times_and_the_sweep_goes_on(tmp_path):
+    ok = Job("bench31/01", "orient", "rgbd", 0, 0, 1.0)
+    hang = Job("bench31/03", "orient", "rgbd", 0, 0, 600.0)
+    r = run_job(hang, str(tmp_path), retries=1, timeout_s=2.0)
+    assert r.status == "failed" and r.attempts == 2 and "timed out" in r.error
+    assert not (tmp_path / hang.name).exists() and not list(tmp_path.glob(".*partial*"))
+    assert run_job(ok, str(tmp_path), retries=1).status == "done"
+
+
+def test_sweep_cli_summarises_and_rejects_bad_input(tmp_path):
+    cli = [sys.executable, "-m", "recorder.cli", "sweep", "-q"]
+    r = subprocess.run(cli + ["--suite", "bench31", "--scenes", "01", "--variants", "orient", "--duration", "1",
+                              "-o", str(tmp_path / "s")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "1 jobs: 1 done, 0 skipped, 0 failed" in r.stdout
+    for bad, needle in ((["--suite", "nosuch"], "unknown suite"), (["--suite", "bench31", "--variants", "x"],
+                                                                  "unknown variant"),
+                        (["--suite", "bench31", "--repeats", "0"], "at least 1")):
+        r = subprocess.run(cli + bad + ["-o", str(tmp_path / "t")], capture_output=True, text=True)
+        assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_the_ray_backend_runs_the_same_jobs(tmp_path):
+    pytest.importorskip("ray")
+    import os
+    os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
+    jobs = make_jobs(["bench31/01"], ["base", "orient"], 1, duration=1)
+    res = run_sweep(jobs, tmp_path, workers=2, backend="ray", progress=False)
+    assert res.count("done") == 2
+    local = tmp_path / "local"
+    run_sweep(jobs, local, workers=1, progress=False)
+    for j in jobs:  # the same job function gives the same bytes on either backend
+        assert (tmp_path / j.name).read_bytes() == (local / j.name).read_bytes()

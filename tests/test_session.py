@@ -155,3 +155,32 @@ def test_an_existing_output_is_not_overwritten_without_force(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 2 and "--force" in r.stderr
     assert out.read_bytes() == b"precious"
+
+
+def test_a_full_disk_ends_the_session_with_one_clear_line():
+    r = subprocess.run([sys.executable, "-m", "recorder.cli", "session", "--scene", SCENE, "--duration", "3",
+                        "-o", "/dev/full", "--force", "-q"], capture_output=True, text=True)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "No space left on device" in lines[0], r.stderr
+
+
+def test_a_log_cut_short_by_a_full_disk_is_readable_up_to_that_point(tmp_path):
+    mnt = tmp_path / "tiny"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=400k", "tmpfs", str(mnt)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a tiny tmpfs here (needs root)")
+    try:
+        out = mnt / "x.mcap"
+        r = subprocess.run([sys.executable, "-m", "recorder.cli", "session", "--scene", SCENE, "--duration", "20",
+                            "-o", str(out), "-q"], capture_output=True, text=True)
+        assert r.returncode == 2 and "No space left on device" in r.stderr
+        import warnings
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with LogReader(out) as log:
+                assert not log.complete
+                assert log.topics["/camera/color/image_raw"].count > 0
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True)

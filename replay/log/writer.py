@@ -220,9 +220,16 @@ class LogWriter:
         """Close the file without a summary (as a killed writer would leave it)."""
         if not self._closed:
             self._closed = True
-            self.flush()
+            # best effort: after a write error (a full disk) what is on disk stays readable
+            try:
+                self.flush()
+            except OSError:
+                pass
             if self._owns_stream:
-                self._stream.close()
+                try:
+                    self._stream.close()
+                except OSError:
+                    pass
 
     @property
     def message_counts(self) -> dict[str, int]:

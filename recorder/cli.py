@@ -87,7 +87,8 @@ def _cmd_session(args: argparse.Namespace) -> int:
         if not math.isfinite(args.duration) or args.duration <= 0:
             raise VslamError(f"--duration must be a positive number of seconds, got {args.duration:g}")
         overrides.append(f"recorder.duration={args.duration!r}")
-    overrides.append(f"recorder.mode={args.mode}")
+    if args.mode is not None:  # an explicit --mode wins; else --set / --config / the default
+        overrides.append(f"recorder.mode={args.mode}")
     cfg = make_config(args.variant, overrides, toml_path=args.config)
     out = Path(args.output)
     if out.is_dir():
@@ -97,7 +98,7 @@ def _cmd_session(args: argparse.Namespace) -> int:
     if not out.parent.exists():
         out.parent.mkdir(parents=True, exist_ok=True)
     depth_source = None
-    if args.mode == "mono":
+    if cfg.recorder.mode == "mono":
         if args.depth_model is None:
             raise VslamError("--mode mono needs --depth-model CKPT")
         from replay.depth import load_depth_source  # the depth network's inference entry point
@@ -176,7 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
     se = sub.add_parser("session", help="record one closed-loop exploration session into an MCAP log")
     se.add_argument("--scene", required=True, help="SUITE/NN or apartment:SEED:AREA")
     se.add_argument("--variant", default="orient", help="base, bump, expand or orient (cumulative)")
-    se.add_argument("--mode", default="rgbd", choices=("rgbd", "mono"), help="depth source for SLAM")
+    se.add_argument("--mode", default=None, choices=("rgbd", "mono"),
+                    help="depth source for SLAM (default: recorder.mode, rgbd)")
     se.add_argument("--depth-model", default=None, help="depth network checkpoint (mono mode)")
     se.add_argument("--duration", type=float, default=None, help="session length, simulated seconds")
     se.add_argument("--seed", type=int, default=0, help="repeat seed (start jitter, depth noise)")

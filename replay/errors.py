@@ -12,7 +12,8 @@ class VslamError(Exception):
 
 
 def run_main(fn: Callable[[list[str]], int], argv: list[str] | None, prog: str) -> int:
-    """Run a CLI body: user errors → one line on stderr and exit 2, no traceback.
+    """Run a CLI body: user errors (and OSError: a full disk, a permission) → one line on
+    stderr and exit 2, no traceback.
 
     ``--debug`` anywhere on the command line shows the traceback instead.
     """
@@ -33,3 +34,9 @@ def run_main(fn: Callable[[list[str]], int], argv: list[str] | None, prog: str) 
         return 130
     except BrokenPipeError:
         return 1
+    except OSError as err:  # the machine, not the code: a full disk, a permission, an I/O error
+        if debug:
+            traceback.print_exc()
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"{prog}: error: {where}{err.strerror or err}", file=sys.stderr)
+        return 2

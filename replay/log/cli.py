@@ -64,7 +64,13 @@ def log_info(path: str, verify: bool = True) -> dict[str, Any]:
 
 
 def _short(v: str, width: int = 60) -> str:
-    v = v.replace("\n", " ")
+    v = _printable(v.replace("\n", " "))
+    return v if len(v) <= width else v[: width - 1] + "…"
+
+
+def _printable(v: str, width: int = 200) -> str:
+    """A name from the file as text that cannot move the cursor (control characters escaped)."""
+    v = "".join(c if c.isprintable() else repr(c)[1:-1] for c in v)
     return v if len(v) <= width else v[: width - 1] + "…"
 
 
@@ -82,18 +88,18 @@ def cmd_info(args: argparse.Namespace) -> int:
     width = max([len(t) for t in info["topics"]] + [5])
     print("topics:")
     for name, t in info["topics"].items():
-        print(f"  {name:<{width}}  {t['count']:>7}  {t['rate_hz']:>7.2f} Hz  {t['type']}")
+        print(f"  {_printable(name):<{width}}  {t['count']:>7}  {t['rate_hz']:>7.2f} Hz  {t['type']}")
     if info["metadata"]:
         print("metadata:")
         for name, data in info["metadata"].items():
             if name == "rosbag2":
                 continue
             for k, v in data.items():
-                print(f"  {name}.{k} = {_short(v)}")
+                print(f"  {_printable(name)}.{_printable(k)} = {_short(v)}")
     if info["attachments"]:
         print("attachments:")
         for name, a in info["attachments"].items():
-            print(f"  {name}  {a['media_type']}  {a['bytes']} bytes")
+            print(f"  {_printable(name)}  {_printable(a['media_type'])}  {a['bytes']} bytes")
     return 0
 
 

@@ -16,9 +16,14 @@ def check_output(path: str | os.PathLike[str], force: bool) -> Path:
     """The output path, if it may be written.
 
     Raises:
-        LogError: it exists and ``force`` is not set, or its folder does not exist.
+        LogError: it exists and ``force`` is not set, it is a device or FIFO, or its
+            folder does not exist.
     """
     p = Path(path)
+    if p.exists() and not (p.is_file() or p.is_dir()):
+        # a device, FIFO or socket (/dev/null, /dev/full): the output is moved into place,
+        # which would replace the node itself
+        raise LogError(f"{p} is not a regular file or folder; give a file name to write to")
     if p.exists() and not force:
         raise LogError(f"{p} exists; use --force to overwrite it")
     if not p.parent.is_dir():

@@ -34,7 +34,7 @@ MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_RECORD = 1 + 8 + 20
 # What a damaged file makes the mcap parsers raise.
 _PARSE_ERRORS = (McapError, ValueError, struct.error, zstandard.ZstdError, IndexError, KeyError,
-                 UnicodeDecodeError, RuntimeError)
+                 UnicodeDecodeError, RuntimeError, OverflowError)
 
 Decode = Literal["value", "ros", "raw"]
 
@@ -120,7 +120,7 @@ class LogReader:
         """
         self.path = check_file(path)
         self.validate_crcs = validate_crcs
-        self._f: BinaryIO = open(self.path, "rb")
+        self._f: BinaryIO = _Bounded(open(self.path, "rb"))
         self._scan: ScanReport | None = None
         try:
             self.header = self._read_header()
@@ -360,11 +360,11 @@ class LogReader:
             else:
                 try:
                     value = store.deserialize_cdr(msg.data, msgtype)
+                    if decode == "value":  # a codec meets the damage too (a grid of width 0)
+                        value = from_ros(value, msgtype)
                 except Exception as err:  # rosbags raises bare errors on bad bytes
                     raise CorruptLogError(f"{self.path}: a {msgtype} message on {ch.topic} at "
                                           f"{msg.log_time} ns does not decode") from err
-                if decode == "value":
-                    value = from_ros(value, msgtype)
             return LogMessage(ch.topic, msg.log_time, msgtype, value)
 
         if self._summary is not None:
@@ -424,6 +424,33 @@ class LogReader:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.close()
+
+
+class _Bounded:
+    """A file whose ``read(n)`` never asks for more than the bytes left in it.
+
+    mcap reads a length field and then ``read(length)``; a damaged length (2**40)
+    would make the buffered reader allocate that much before finding the file
+    short. Clamped, the read comes back short and mcap says EndOfFile.
+    """
+
+    def __init__(self, f: BinaryIO) -> None:
+        self._f = f
+        self._size = os.fstat(f.fileno()).st_size
+
+    def read(self, n: int | None = -1) -> bytes:
+        if n is None or n < 0:
+            return self._f.read()
+        return self._f.read(max(0, min(n, self._size - self._f.tell())))
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        # a damaged index offset (2**63) fails here as a parse error, not as EINVAL
+        if whence == 0 and not 0 <= offset <= self._size:
+            raise ValueError(f"offset {offset} is outside the file ({self._size} bytes)")
+        return self._f.seek(offset, whence)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._f, name)
 
 
 class _Stream:

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import os
 import struct
+from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Iterator
 
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 
 from replay.log import types as T
+from replay.log.errors import LogError
 from replay.log.output import atomic_output
 from replay.log.reader import LogReader
 from replay.log.writer import LogWriter
@@ -55,6 +58,15 @@ def _torn_chunk_span(path: str | os.PathLike[str], offset: int) -> tuple[int, in
     return struct.unpack_from("<QQ", head, 9)
 
 
+@contextmanager
+def _writing(out: str | os.PathLike[str]) -> Iterator[None]:
+    """A failed write (a full disk) as a LogError that names the output."""
+    try:
+        yield
+    except OSError as err:
+        raise LogError(f"cannot write {out}: {err.strerror or err}") from err
+
+
 def recover(path: str | os.PathLike[str], out: str | os.PathLike[str], *, force: bool = False,
             skip_corrupt: bool = False) -> RecoveryReport:
     """Copy every complete record of ``path`` into a new, complete log at ``out``.
@@ -71,7 +83,7 @@ def recover(path: str | os.PathLike[str], out: str | os.PathLike[str], *, force:
         from replay.log.reader import ScanReport
         report = ScanReport()
         n, start, end = 0, None, 0
-        with atomic_output(out, force) as tmp:
+        with atomic_output(out, force) as tmp, _writing(out):
             with LogWriter(tmp) as w:
                 schemas: dict[int, Schema] = {}
                 topics: dict[int, str] = {}

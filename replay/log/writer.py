@@ -24,7 +24,7 @@ class LogWriter:
 
     Chunks are zstd-compressed and closed (and flushed to the OS) whenever
     ``chunk_seconds`` of log time have passed since the chunk's first message
-    or it holds ``chunk_bytes`` of messages, so a killed writer loses at most
+    or it holds ``chunk_bytes`` of messages (at the next new log time), so a killed writer loses at most
     about ``chunk_seconds`` of log. No wall-clock value enters the file: the same
     calls give the same bytes.
 
@@ -154,8 +154,11 @@ class LogWriter:
         t = int(log_time_ns)
         if t < self._last_ns:
             raise LogError(f"log time runs backwards on {topic}: {t} ns after {self._last_ns} ns")
-        if self._chunk_start is not None and (t - self._chunk_start >= self._chunk_ns
-                                              or self._chunk_fill >= self._chunk_bytes):
+        # A chunk closes only where log time advances: the messages of one instant (a
+        # tick's images and the SLAM outputs computed from them) never straddle two
+        # chunks, so a killed recording loses whole ticks, never half of one.
+        if self._chunk_start is not None and t != self._last_ns and (
+                t - self._chunk_start >= self._chunk_ns or self._chunk_fill >= self._chunk_bytes):
             self.flush()
         if self._chunk_start is None:
             self._chunk_start = t

@@ -59,9 +59,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
             metrics = list(tqdm(pool.map(_evaluate, map(str, logs)), total=len(logs), desc="eval", unit="log",
                                 disable=None))
-    with atomic_output(args.output, args.force) as tmp:
-        tmp.mkdir()
-        summary = write_report(metrics, tmp)
+    try:
+        with atomic_output(args.output, args.force) as tmp:
+            tmp.mkdir()
+            summary = write_report(metrics, tmp)
+    except OSError as err:  # a full disk
+        raise VslamError(f"cannot write {args.output}: {err.strerror or err}") from err
     for key, e in summary.items():
         print(f"{key}: {e['n_sessions']} sessions, losses {e['losses']:.1f}, finished {e['finished']:.2f} "
               f"of {e['n_scenes']}, finish time {e['finish_time_s']:.0f} s")

@@ -43,11 +43,14 @@ def _job(item: tuple[str, str | None, list[str], str, bool, bool, bool]):
     if out is None:
         return replay_slam(src, None, overrides=overrides, depth_source=depth_source, depth_label=label,
                            check=check, progress=progress)
-    with atomic_output(out, force) as tmp:
-        res = replay_slam(src, tmp, overrides=overrides, depth_source=depth_source, depth_label=label,
-                          check=check, progress=progress)
-        if check and res.divergence is not None:
-            raise VslamError(f"fidelity check failed for {src}: first divergence: {res.divergence}")
+    try:
+        with atomic_output(out, force) as tmp:
+            res = replay_slam(src, tmp, overrides=overrides, depth_source=depth_source, depth_label=label,
+                              check=check, progress=progress)
+            if check and res.divergence is not None:
+                raise VslamError(f"fidelity check failed for {src}: first divergence: {res.divergence}")
+    except OSError as err:  # a full disk
+        raise VslamError(f"cannot write {out}: {err.strerror or err}") from err
     res.output = out
     return res
 

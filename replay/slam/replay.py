@@ -95,6 +95,11 @@ def resolve_slam_config(tree: dict[str, Any], overrides: list[str]) -> SlamConfi
     """
     cfg = from_dict(SlamConfig, tree.get("slam", {}), prefix="slam.")
     items = [o[len("slam."):] if o.startswith("slam.") else o for o in overrides]
+    for o in items:
+        key = o.split("=", 1)[0].strip()
+        if "." in key:  # another section: a replay re-runs SLAM only
+            raise ConfigError(f"slam parameter: {key!r} is not a SLAM parameter; a replay changes only "
+                              f"slam.* keys (RTAB-Map names, e.g. Grid/CellSize=0.1)")
     try:
         return apply_overrides(cfg, items)
     except ConfigError as err:

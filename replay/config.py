@@ -250,7 +250,10 @@ def apply_overrides(obj: Any, overrides: Iterable[str]) -> Any:
         for i, p in enumerate(parts[:-1]):
             if p not in node or not isinstance(node[p], dict):
                 scope = [k for k, v in node.items() if isinstance(v, dict)]
-                raise ConfigError(f"unknown section {'.'.join(parts[:i + 1])!r}: {_suggest(p, scope)}")
+                where = ".".join(parts[:i + 1])
+                if not scope:  # a flat section: the dotted part is a key that does not exist
+                    raise ConfigError(f"unknown key {key!r}: {_suggest(key, list(node))}")
+                raise ConfigError(f"unknown section {where!r}: {_suggest(p, scope)}")
             node = node[p]
         last = parts[-1]
         if last not in node:

@@ -8,6 +8,7 @@ in every process.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import tempfile
@@ -83,7 +84,10 @@ class World:
                  control_rate: float = 10.0, substeps: int = 4, depth_noise_std: float = 0.0,
                  seed: int = 0):
         self.spec = spec
-        self.camera = camera
+        # TinyRenderer puts the optical axis on column W/2, half a pixel right of the
+        # nominal (W-1)/2 (measured: inter-frame depth reprojection residuals drop 7×
+        # with it).  The camera reported, logged and given to SLAM is the true one.
+        self.camera = dataclasses.replace(camera, cx=camera.cx + 0.5)
         self.mount_height = mount_height
         self.near, self.far = near, far
         self.radius, self.body_height = radius, body_height

@@ -17,16 +17,25 @@ class SlamConfig:
     """Parameters of the RGB-D SLAM stand-in (see docs/slam.md)."""
 
     # -- odometry -------------------------------------------------------------------------------
-    odom_strategy: str = param("hybrid", "Open3D RGB-D odometry method (tensor rgbd_odometry_multi_scale)",
+    odom_strategy: str = param("point_to_plane", "Open3D RGB-D odometry method (tensor rgbd_odometry_multi_scale)",
                                key="Odom/Strategy",
                                choices=("point_to_plane", "intensity", "hybrid"))
-    odom_fallback_strategy: str = param("hybrid", "method tried when the first one's estimate is implausible",
+    odom_fallback_strategy: str = param("intensity", "method tried when the first one's estimate is implausible",
                                         key="Odom/FallbackStrategy",
                                         choices=("none", "point_to_plane", "intensity", "hybrid"))
-    odom_depth_max: float = param(6.0, "depth beyond this (m) is ignored by odometry",
+    odom_min_planar_constraint: float = param(0.1, "keyframes whose surface normals constrain planar motion "
+                                              "less than this (0-0.5) are tracked with the fallback method",
+                                              key="Odom/MinPlanarConstraint", range=(0.0, 0.5))
+    odom_degenerate_strategy: str = param("hybrid", "method for keyframes below Odom/MinPlanarConstraint "
+                                          "(hybrid is their fallback, or intensity if this is hybrid)",
+                                          key="Odom/DegenerateStrategy",
+                                          choices=("intensity", "hybrid"))
+    odom_depth_max: float = param(8.0, "depth beyond this (m) is ignored by odometry",
                                   key="Odom/DepthMax", range=(0.2, 50.0))
     odom_iterations: list[int] = param([20, 10, 5], "iterations per pyramid level, finest first",
                                        key="Odom/Iterations")
+    odom_fallback_iterations: list[int] = param([15, 8], "iterations per pyramid level of the fallback "
+                                                "method, finest first", key="Odom/FallbackIterations")
     odom_keyframe_thr: float = param(0.6, "new keyframe when odometry fitness falls below this",
                                      key="Odom/KeyFrameThr", range=(0.0, 1.0))
     odom_keyframe_translation: float = param(0.3, "new keyframe after this translation from the last (m)",
@@ -40,18 +49,28 @@ class SlamConfig:
                                     key="Odom/MinFitness", range=(0.0, 1.0))
     odom_max_rmse: float = param(0.05, "odometry with a larger inlier RMSE is a failure",
                                  key="Odom/MaxInlierRmse", range=(0.0, None))
-    odom_max_translation: float = param(0.15, "a frame-to-frame jump larger than this (m) beyond the "
+    odom_max_translation: float = param(0.1, "a frame-to-frame jump larger than this (m) beyond the "
                                         "motion guess is implausible", key="Odom/MaxTranslation",
                                         range=(0.0, None))
-    odom_max_rotation: float = param(10.0, "a frame-to-frame turn larger than this (deg) beyond the "
+    odom_max_rotation: float = param(8.0, "a frame-to-frame turn larger than this (deg) beyond the "
                                      "motion guess is implausible", key="Odom/MaxRotation",
                                      range=(0.0, 180.0))
+    odom_max_speed: float = param(0.5, "frame-to-frame motion faster than this (m/s, + 2 cm) is implausible",
+                                  key="Odom/MaxSpeed", range=(0.0, None))
+    odom_max_turn_rate: float = param(60.0, "frame-to-frame turning faster than this (deg/s, + 2°) is implausible",
+                                      key="Odom/MaxTurnRate", range=(0.0, None))
+    odom_fallback_translation: float = param(0.04, "an estimate this far (m) from the motion prior also "
+                                             "tries the fallback method; the closer of the two wins",
+                                             key="Odom/FallbackTranslation", range=(0.0, None))
+    odom_fallback_rotation: float = param(4.0, "an estimate this far (deg) from the motion prior also "
+                                          "tries the fallback method", key="Odom/FallbackRotation",
+                                          range=(0.0, 180.0))
     odom_max_out_of_plane: float = param(0.06, "6-DoF estimate off the floor plane by more than this "
                                          "(m of height, or rad of roll/pitch) is a failure",
                                          key="Odom/MaxOutOfPlane", range=(0.0, None))
     odom_min_depth_ratio: float = param(0.1, "frames with fewer valid depth pixels than this fraction "
                                         "cannot be tracked", key="Odom/MinDepthRatio", range=(0.0, 1.0))
-    odom_reset_countdown: int = param(100, "restart tracking from the last pose after this many lost "
+    odom_reset_countdown: int = param(0, "restart tracking from the last pose after this many lost "
                                       "frames (0 = stay lost until relocalised)",
                                       key="Odom/ResetCountdown", range=(0, None))
     # -- relocalisation and loop closure (appearance: ORB + PnP) ---------------------------------
@@ -63,9 +82,15 @@ class SlamConfig:
                                               key="Vis/PnPReprojError", range=(0.1, 100.0))
     reloc_radius: float = param(2.0, "relocalise densely against keyframes within this distance of the "
                                 "last good pose (m)", key="RGBD/LocalRadius", range=(0.0, None))
+    reloc_max_speed: float = param(0.5, "a relocalisation farther from the last good pose than this speed "
+                                   "(m/s) times the time lost, plus 0.2 m, is rejected",
+                                   key="RGBD/RelocMaxSpeed", range=(0.0, None))
+    reloc_max_turn_rate: float = param(60.0, "a relocalisation turned from the last good pose by more than "
+                                       "this rate (deg/s) times the time lost, plus 10°, is rejected",
+                                       key="RGBD/RelocMaxTurnRate", range=(0.0, None))
     reloc_max_candidates: int = param(4, "keyframes tried per lost frame (nearest first, then by "
                                       "appearance)", key="RGBD/MaxLocalRetrieved", range=(1, 100))
-    reloc_min_fitness: float = param(0.5, "dense registration fitness needed to accept a "
+    reloc_min_fitness: float = param(0.65, "dense registration fitness needed to accept a "
                                      "relocalisation or a loop", key="RGBD/MinFitness", range=(0.0, 1.0))
     proximity_by_space: bool = param(True, "look for loop closures near the current pose",
                                      key="RGBD/ProximityBySpace")
@@ -76,7 +101,7 @@ class SlamConfig:
                                    key="RGBD/ProximityAngle", range=(0.0, 180.0))
     proximity_min_age: int = param(15, "loop candidates are at least this many keyframes older",
                                    key="RGBD/ProximityMinAge", range=(1, None))
-    loop_max_correction: float = param(0.1, "max loop correction per metre travelled since the "
+    loop_max_correction: float = param(0.03, "max loop correction per metre travelled since the "
                                        "candidate (drift budget)", key="RGBD/LoopMaxCorrection",
                                        range=(0.0, None))
     optimize_max_error: float = param(3.0, "reject loop closures whose graph error exceeds this many "
@@ -100,6 +125,6 @@ class SlamConfig:
     grid_ray_tracing: bool = param(True, "clear free space along rays", key="Grid/RayTracing")
     grid_decimation: int = param(2, "use every n-th depth pixel per axis for the grid",
                                  key="Grid/DepthDecimation", range=(1, 16))
-    grid_occupied_ratio: float = param(0.5, "a cell seen occupied k times and free f times is occupied "
+    grid_occupied_ratio: float = param(0.1, "a cell seen occupied k times and free f times is occupied "
                                        "when k >= ratio * f", key="Grid/OccupiedRatio",
                                        range=(0.0, None))

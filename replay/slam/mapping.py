@@ -141,11 +141,12 @@ class GlobalGrid:
         hr, hc = self._cells(hits)
         fp = np.concatenate(free_pts) if free_pts else np.zeros((0, 2))
         fr, fc = self._cells(fp)
+        self._ensure(np.r_[hr, fr], np.r_[hc, fc])
+        W = self.hits.shape[1]
+        np.add.at(self.hits.reshape(-1), (hr - self.r0) * W + (hc - self.c0), weight)
         # a cell counts once per scan, however many rays cross it
-        fcells = np.unique(np.stack([fr, fc], 1), axis=0) if len(fr) else np.zeros((0, 2), np.int64)
-        self._ensure(np.r_[hr, fcells[:, 0]], np.r_[hc, fcells[:, 1]])
-        np.add.at(self.hits, (hr - self.r0, hc - self.c0), weight)
-        np.add.at(self.free, (fcells[:, 0] - self.r0, fcells[:, 1] - self.c0), weight)
+        flat = np.unique((fr - self.r0) * W + (fc - self.c0))
+        self.free.reshape(-1)[flat] += weight
 
     def to_grid(self) -> OccupancyGrid | None:
         """The fused map (-1 / 0 / 100) over the window of cells seen so far."""

@@ -65,13 +65,16 @@ class Odometry:
     """
 
     def __init__(self, camera: PinholeCamera, mount_height: float, strategy: str, depth_max: float,
-                 iterations: list[int], planar: bool = True):
+                 iterations: list[int], planar: bool = True,
+                 fallback_iterations: list[int] | None = None):
         self.K = o3c.Tensor(camera.K)
         self.T_bc = base_to_camera_optical(mount_height)
         self.T_cb = np.linalg.inv(self.T_bc)
         self.method = METHODS[strategy]
         self.depth_max = float(depth_max)
         self.criteria = [_od.OdometryConvergenceCriteria(int(n)) for n in iterations]
+        self.fallback_criteria = [_od.OdometryConvergenceCriteria(int(n))
+                                  for n in (fallback_iterations or iterations)]
         self.params = _od.OdometryLossParams()
         self.planar = planar
 
@@ -80,13 +83,14 @@ class Odometry:
         """Estimate the pose of ``source``'s base_link in ``target``'s, starting from ``guess``.
 
         Args:
-            method: a strategy name overriding the default one.
+            method: a strategy name overriding the default one (other than the default: run with the fallback iterations).
         """
         init = self.T_cb @ guess @ self.T_bc
         meth = self.method if method is None else METHODS[method]
+        crit = self.criteria if meth == self.method else self.fallback_criteria
         try:
             res = _od.rgbd_odometry_multi_scale(source, target, self.K, o3c.Tensor(init), 1.0,
-                                                self.depth_max, self.criteria, meth, self.params)
+                                                self.depth_max, crit, meth, self.params)
         except RuntimeError:
             # "Singular 6x6 linear system": too little structure or texture to solve
             return Registration(guess.copy(), 0.0, 0.0, 0.0, False)
@@ -96,3 +100,32 @@ class Odometry:
         oop = max(abs(T6[2, 3]), abs(roll), abs(pitch))
         T = se2_to_matrix(*matrix_to_se2(T6)) if self.planar else T6
         return Registration(T, float(res.fitness), float(res.inlier_rmse), float(oop), True)
+
+
+def planar_constraint(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray, depth_max: float,
+                      step: int = 2) -> float:
+    """How well point-to-plane odometry is constrained in the floor plane by this depth image.
+
+    The smallest eigenvalue of the mean of ``n_xy n_xyᵀ`` over the surface normals of
+    the image (floor included, with a zero horizontal part).  Near 0 when every
+    surface is parallel to one vertical plane (a wall ahead): point-to-plane then
+    slides along it, and a photometric method must take over.
+    """
+    z = depth[::step, ::step].astype(np.float64)
+    z[z > depth_max] = 0.0
+    vs, us = np.mgrid[0:depth.shape[0]:step, 0:depth.shape[1]:step]
+    P = np.stack([(us - camera.cx) * z / camera.fx, (vs - camera.cy) * z / camera.fy, z], axis=-1)
+    du = P[1:-1, 2:] - P[1:-1, :-2]
+    dv = P[2:, 1:-1] - P[:-2, 1:-1]
+    n = np.cross(du, dv)
+    zc = z[1:-1, 1:-1]
+    ok = (zc > 0) & (z[1:-1, 2:] > 0) & (z[1:-1, :-2] > 0) & (z[2:, 1:-1] > 0) & (z[:-2, 1:-1] > 0)
+    # drop normals across depth discontinuities
+    ok &= (np.abs(du[..., 2]) < 0.1 * zc) & (np.abs(dv[..., 2]) < 0.1 * zc)
+    n = n[ok]
+    if len(n) < 50:
+        return 0.0
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    nb = n @ T_bc[:3, :3].T
+    H = nb[:, :2].T @ nb[:, :2] / len(nb)
+    return float(np.linalg.eigvalsh(H)[0])

@@ -22,9 +22,10 @@ from replay.grid import OccupancyGrid
 from replay.slam import features as feat
 from replay.slam.config import SlamConfig
 from replay.slam.errors import SlamError
+from replay.slam.frames import validate_frame
 from replay.slam.graph import Edge, PoseGraph
 from replay.slam.mapping import GlobalGrid, Scan, ScanBuilder
-from replay.slam.odometry import Odometry, Registration, make_rgbd, pin_threads
+from replay.slam.odometry import Odometry, Registration, make_rgbd, pin_threads, planar_constraint
 
 # standard deviations of graph edges (m, rad): odometry per keyframe step, loops, resets
 _ODOM_SIGMA = (0.02, math.radians(1.0))
@@ -76,6 +77,8 @@ class _Keyframe:
     depth: np.ndarray
     scan: Scan
     path_m: float                         # distance travelled when it was taken
+    method: str                           # odometry method for frames tracked against it
+    fallback: str
     features: feat.Features | None = field(default=None, repr=False)
 
 
@@ -105,6 +108,10 @@ class Slam:
             raise SlamError(f"camera {camera.width}x{camera.height} is too small for SLAM")
         if depth_source is not None and not callable(depth_source):
             raise SlamError("depth_source must be a callable rgb -> depth")
+        for key, its in (("Odom/Iterations", config.odom_iterations),
+                         ("Odom/FallbackIterations", config.odom_fallback_iterations)):
+            if not its or any(n < 1 for n in its):
+                raise SlamError(f"{key} must list at least one positive iteration count per level, got {its}")
         pin_threads()
         self.cfg = config
         self.camera = camera
@@ -112,14 +119,15 @@ class Slam:
         self.depth_source = depth_source
         c = config
         self.odom = Odometry(camera, mount_height, c.odom_strategy, c.odom_depth_max, c.odom_iterations,
-                             c.odom_planar)
+                             c.odom_planar, c.odom_fallback_iterations)
         self.scans = ScanBuilder(camera, mount_height, c.grid_cell_size, c.grid_range_min, c.grid_range_max,
                                  c.grid_min_obstacle_height, c.grid_max_obstacle_height, c.grid_decimation,
                                  c.grid_ray_tracing)
         self.grid = GlobalGrid(c.grid_cell_size, c.grid_occupied_ratio)
         self.graph = PoseGraph()
         self.keyframes: list[_Keyframe] = []
-        self._orb = cv2.ORB_create(nfeatures=c.vis_max_features, edgeThreshold=15, patchSize=15)
+        self._orb = cv2.ORB_create(nfeatures=c.vis_max_features, edgeThreshold=15, patchSize=15,
+                                   fastThreshold=7)
         self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
         self._ref = -1                       # keyframe the current frame is tracked against
         self._T_ref_cur = np.eye(4)          # current base_link in the reference keyframe
@@ -128,9 +136,13 @@ class Slam:
         self._path_m = 0.0
         self._lost_frames = 0
         self._state = Tracking.OK
+        self._t_ns = self._prev_t_ns = 0
+        self._lost_since_ns = 0
         self.n_losses = 0
         self.n_loop_closures = 0
         self._next_grid_ns: int | None = None
+        self._loop_checked = 0
+        self._grid_poses: list[np.ndarray] = []
         self._period_ns = int(round(1e9 / c.detection_rate))
 
     # -- public --------------------------------------------------------------------------------
@@ -144,8 +156,24 @@ class Slam:
         return [p.copy() for p in self.graph.poses]
 
     def map(self) -> OccupancyGrid | None:
-        """The occupancy grid fused so far (also emitted in :attr:`SlamOutput.grid`)."""
+        """The occupancy grid of all keyframes at their optimised poses (as emitted in :attr:`SlamOutput.grid`)."""
+        self._update_grid()
         return self.grid.to_grid()
+
+    def _update_grid(self) -> None:
+        """Bring the fused grid to the current keyframe poses: add new scans, move shifted ones."""
+        for kf in self.keyframes:
+            new = self.graph.poses[kf.id]
+            if kf.id >= len(self._grid_poses):
+                self.grid.add(kf.scan, new)
+                self._grid_poses.append(new)
+                continue
+            old = self._grid_poses[kf.id]
+            dt, dr = _planar_delta(np.linalg.inv(old) @ new)
+            if dt > 0.5 * self.cfg.grid_cell_size or dr > math.radians(0.3):
+                self.grid.add(kf.scan, old, -1)
+                self.grid.add(kf.scan, new, +1)
+                self._grid_poses[kf.id] = new
 
     def step(self, rgb: np.ndarray, depth: np.ndarray | None, t_ns: int) -> SlamOutput:
         """Process one RGB-D frame.
@@ -160,9 +188,13 @@ class Slam:
             The estimate for this frame.
 
         Raises:
-            SlamError: images of the wrong shape or dtype, or a failing depth source.
+            SlamError: images of the wrong shape or dtype, a bad timestamp, or a failing
+                depth source.
         """
-        rgb, depth = self._validate(rgb, depth)
+        if isinstance(t_ns, bool) or not isinstance(t_ns, (int, np.integer)) or t_ns < 0:
+            raise SlamError(f"t_ns must be a non-negative integer (simulated time in ns), got {t_ns!r}")
+        rgb, depth = validate_frame(rgb, depth, self.camera, self.depth_source)
+        self._prev_t_ns, self._t_ns = self._t_ns, int(t_ns)
         cur = make_rgbd(rgb, depth)
         depth_ok = np.count_nonzero(depth) >= self.cfg.odom_min_depth_ratio * depth.size
         fitness, rmse, is_kf = 0.0, 0.0, False
@@ -196,36 +228,17 @@ class Slam:
         if self._next_grid_ns is None:
             self._next_grid_ns = int(t_ns)
         if t_ns >= self._next_grid_ns:
-            grid = self.grid.to_grid()
+            # Rtabmap/DetectionRate: loop detection on the newest keyframe, then the map update
+            if len(self.keyframes) > self._loop_checked:
+                self._loop_checked = len(self.keyframes)
+                self._detect_loop()
+            grid = self.map()
             while self._next_grid_ns <= t_ns:
                 self._next_grid_ns += self._period_ns
         return SlamOutput(
             t_ns=int(t_ns), pose=self._pose.copy(), pose2d=matrix_to_se2(self._pose), tracking=self._state,
             fitness=float(fitness), inlier_rmse=float(rmse), n_keyframes=len(self.keyframes),
             n_loop_closures=self.n_loop_closures, n_losses=self.n_losses, is_keyframe=is_kf, grid=grid)
-
-    # -- input -----------------------------------------------------------------------------------
-    def _validate(self, rgb: np.ndarray, depth: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        cam = self.camera
-        if not isinstance(rgb, np.ndarray) or rgb.dtype != np.uint8 or rgb.shape != (cam.height, cam.width, 3):
-            raise SlamError(f"rgb must be a uint8 array of shape ({cam.height}, {cam.width}, 3), got "
-                            f"{getattr(rgb, 'dtype', type(rgb).__name__)} {getattr(rgb, 'shape', '')}")
-        if self.depth_source is not None:
-            try:
-                depth = self.depth_source(rgb)
-            except Exception as err:  # the depth source is user code: name it in one message
-                raise SlamError(f"depth source failed: {err}") from err
-        if not isinstance(depth, np.ndarray) or depth.shape != (cam.height, cam.width):
-            raise SlamError(f"depth must be an array of shape ({cam.height}, {cam.width}), got "
-                            f"{getattr(depth, 'shape', type(depth).__name__)}")
-        if depth.dtype == np.uint16:
-            d = depth.astype(np.float32) * np.float32(1e-3)
-        elif depth.dtype in (np.float32, np.float64):
-            d = depth.astype(np.float32)
-        else:
-            raise SlamError(f"depth must be float32/float64 metres or uint16 millimetres, got {depth.dtype}")
-        d = np.where(np.isfinite(d) & (d > 0), d, np.float32(0.0)).astype(np.float32)
-        return np.ascontiguousarray(rgb), d
 
     # -- tracking --------------------------------------------------------------------------------
     def _guess(self) -> np.ndarray:
@@ -235,21 +248,46 @@ class Slam:
         guess = self._guess()
         if not depth_ok:
             return Registration(guess, 0.0, 0.0, 0.0, False)
-        target = self.keyframes[self._ref].rgbd
-        reg = self.odom.register(cur, target, guess)
-        fb = self.cfg.odom_fallback_strategy
-        if fb != "none" and fb != self.cfg.odom_strategy and not self._plausible(reg, guess):
-            reg = self.odom.register(cur, target, guess, fb)
+        kf = self.keyframes[self._ref]
+        reg = self.odom.register(cur, kf.rgbd, guess, kf.method)
+        if kf.fallback in ("none", kf.method) or self._plausible(reg, guess, tight=True):
+            return reg
+        alt = self.odom.register(cur, kf.rgbd, guess, kf.fallback)
+        if self._plausible(alt, guess, tight=True) or not self._plausible(reg, guess):
+            return alt
+        if self._plausible(alt, guess):
+            # both loosely plausible: the one nearer the motion prior
+            return alt if sum(self._deviation(alt, guess)) < sum(self._deviation(reg, guess)) else reg
         return reg
 
-    def _plausible(self, reg: Registration, guess: np.ndarray, min_fitness: float | None = None) -> bool:
+    def _deviation(self, reg: Registration, guess: np.ndarray) -> tuple[float, float]:
+        """Distance (m, rad) of an estimate from the nearer motion prior.
+
+        The priors are the constant-velocity guess and standing still: the velocity itself
+        comes from noisy estimates, so either may be the better one.  "Nearer" weighs
+        metres and radians by their limits, Odom/MaxTranslation and Odom/MaxRotation.
+        """
+        scale_t = max(self.cfg.odom_max_translation, 1e-9)
+        scale_r = max(math.radians(self.cfg.odom_max_rotation), 1e-9)
+        devs = [_planar_delta(np.linalg.inv(prior) @ reg.T) for prior in (guess, self._T_ref_cur)]
+        return min(devs, key=lambda d: d[0] / scale_t + d[1] / scale_r)
+
+    def _plausible(self, reg: Registration, guess: np.ndarray, tight: bool = False) -> bool:
         """Open3D reports success even when it failed: judge fitness, RMSE and motion ourselves."""
         c = self.cfg
-        if not reg.solved or reg.fitness < (c.odom_min_fitness if min_fitness is None else min_fitness):
+        if not reg.solved or reg.fitness < c.odom_min_fitness:
             return False
         if reg.inlier_rmse > c.odom_max_rmse or reg.out_of_plane > c.odom_max_out_of_plane:
             return False
-        dt, dr = _planar_delta(np.linalg.inv(guess) @ reg.T)
+        # the robot's own limits: a velocity built from a few bad estimates must not carry on
+        step_t, step_r = _planar_delta(np.linalg.inv(self._T_ref_cur) @ reg.T)
+        period = max(self._t_ns - self._prev_t_ns, 0) * 1e-9
+        if step_t > 0.02 + c.odom_max_speed * period or \
+                step_r > math.radians(2.0 + c.odom_max_turn_rate * period):
+            return False
+        dt, dr = self._deviation(reg, guess)
+        if tight:
+            return dt <= c.odom_fallback_translation and dr <= math.radians(c.odom_fallback_rotation)
         return dt <= c.odom_max_translation and dr <= math.radians(c.odom_max_rotation)
 
     def _accept(self, reg: Registration) -> None:
@@ -262,6 +300,7 @@ class Slam:
     def _enter_lost(self) -> None:
         if self._state != Tracking.LOST:
             self.n_losses += 1
+            self._lost_since_ns = self._t_ns
         self._state = Tracking.LOST
         self._lost_frames = 0
         self._velocity = np.eye(4)
@@ -273,17 +312,23 @@ class Slam:
                 or dr > math.radians(c.odom_keyframe_rotation)):
             return False
         self._add_keyframe(t_ns, cur, rgb, depth, self._pose, Edge(self._ref, -1, reg.T, *_ODOM_SIGMA, False))
-        self._detect_loop()
         return True
 
     def _add_keyframe(self, t_ns: int, cur, rgb, depth, pose: np.ndarray, edge: Edge | None) -> None:
-        kf = _Keyframe(len(self.keyframes), int(t_ns), cur, rgb, depth, self.scans.build(depth), self._path_m)
+        c = self.cfg
+        method, fallback = c.odom_strategy, c.odom_fallback_strategy
+        if method == "point_to_plane" and fallback != "none" and \
+                planar_constraint(depth, self.camera, self.odom.T_bc, c.odom_depth_max) < c.odom_min_planar_constraint:
+            # point-to-plane would slide along the walls here, unnoticed: it may not even be the fallback
+            method = c.odom_degenerate_strategy
+            fallback = "hybrid" if method != "hybrid" else "intensity"
+        kf = _Keyframe(len(self.keyframes), int(t_ns), cur, rgb, depth, self.scans.build(depth), self._path_m,
+                       method, fallback)
         self.keyframes.append(kf)
         self.graph.add_node(pose)
         if edge is not None:
             edge.j = kf.id
             self.graph.add_edge(edge)
-        self.grid.add(kf.scan, pose)
         self._ref = kf.id
         self._T_ref_cur = np.eye(4)
         self._pose = pose.copy()
@@ -314,7 +359,7 @@ class Slam:
 
     def _verify(self, cur, kf: _Keyframe, guess: np.ndarray) -> Registration | None:
         c = self.cfg
-        reg = self.odom.register(cur, kf.rgbd, guess)
+        reg = self.odom.register(cur, kf.rgbd, guess, kf.method)
         if not reg.solved or reg.fitness < c.reloc_min_fitness or reg.inlier_rmse > c.odom_max_rmse \
                 or reg.out_of_plane > c.odom_max_out_of_plane:
             return None
@@ -330,13 +375,20 @@ class Slam:
             d = np.linalg.inv(self.graph.poses[kf.id]) @ last
             dt, dr = _planar_delta(d)
             if dt <= c.reloc_radius:
-                near.append((dt + 0.5 * dr, kf.id, d))
+                # the robot may have turned while lost: beyond 30° hope for the keyframe's own heading
+                guess = d if dr <= math.radians(30.0) else se2_to_matrix(d[0, 3], d[1, 3], 0.0)
+                near.append((dt + 0.5 * dr, kf.id, guess))
         near.sort(key=lambda r: (r[0], r[1]))
-        for _, kid, guess in near[:c.reloc_max_candidates]:
-            tried.add(kid)
-            reg = self._verify(cur, self.keyframes[kid], guess)
-            if reg is not None:
-                return self._relocalised(kid, reg)
+        if near:
+            # cycle through the near keyframes over successive lost frames, nearest first
+            n = min(c.reloc_max_candidates, len(near))
+            start = ((self._lost_frames - 1) * n) % len(near)
+            for i in range(n):
+                _, kid, guess = near[(start + i) % len(near)]
+                tried.add(kid)
+                reg = self._verify(cur, self.keyframes[kid], guess)
+                if reg is not None and self._relocalised(kid, reg) is not None:
+                    return reg
         if self._lost_frames % _APPEARANCE_EVERY:
             return None
         query = feat.extract(self._orb, rgb, depth, self.camera)
@@ -353,11 +405,19 @@ class Slam:
             if guess is None:
                 continue
             reg = self._verify(cur, self.keyframes[kid], guess)
-            if reg is not None:
-                return self._relocalised(kid, reg)
+            if reg is not None and self._relocalised(kid, reg) is not None:
+                return reg
         return None
 
-    def _relocalised(self, kid: int, reg: Registration) -> Registration:
+    def _relocalised(self, kid: int, reg: Registration) -> Registration | None:
+        # the robot cannot have gone far while lost: a symmetric corridor seen the other way
+        # round registers well too
+        pose = self.graph.poses[kid] @ reg.T
+        jump, turn = _planar_delta(np.linalg.inv(self._pose) @ pose)
+        lost_s = (self._t_ns - self._lost_since_ns) * 1e-9
+        if jump > 0.2 + self.cfg.reloc_max_speed * lost_s or \
+                turn > math.radians(10.0 + self.cfg.reloc_max_turn_rate * lost_s):
+            return None
         self._ref = kid
         self._T_ref_cur = reg.T
         self._pose = self.graph.poses[kid] @ reg.T
@@ -390,6 +450,13 @@ class Slam:
         ct, cr = _planar_delta(np.linalg.inv(guess) @ reg.T)
         if ct > 0.05 + c.loop_max_correction * travelled or cr > math.radians(5.0) + 0.02 * travelled:
             return
+        # registered the other way round, a true loop gives the inverse transform
+        back = self._verify(self.keyframes[kid].rgbd, new, np.linalg.inv(reg.T))
+        if back is None:
+            return
+        dt, dr = _planar_delta(reg.T @ back.T)
+        if dt > 0.02 or dr > math.radians(0.5):
+            return
         edge = Edge(kid, new.id, reg.T, *_LOOP_SIGMA, True)
         self.graph.add_edge(edge)
         poses = self.graph.optimise()
@@ -401,11 +468,6 @@ class Slam:
         self.n_loop_closures += 1
 
     def _apply(self, poses: list[np.ndarray]) -> None:
-        """Move keyframes (and their scans in the grid) to optimised poses."""
-        for kf, old, new in zip(self.keyframes, self.graph.poses, poses):
-            dt, dr = _planar_delta(np.linalg.inv(old) @ new)
-            if dt > 1e-3 or dr > 1e-4:
-                self.grid.add(kf.scan, old, -1)
-                self.grid.add(kf.scan, new, +1)
+        """Move keyframes to optimised poses; the grid follows at the next map update."""
         self.graph.poses = [p.copy() for p in poses]
         self._pose = self.graph.poses[self._ref] @ self._T_ref_cur

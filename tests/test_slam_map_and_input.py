@@ -1,0 +1,189 @@
+"""SLAM's occupancy grid, its configuration, depth sources and bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from recorder.agent.actions import Action
+from recorder.sim import World, generate_apartment, ground_truth_map
+from replay.camera import PinholeCamera
+from replay.config import ConfigError, describe, from_dict, to_toml, from_toml
+from replay.errors import VslamError
+from replay.geometry import se2_to_matrix
+from replay.grid import FREE, OCCUPIED
+from replay.slam import Slam, SlamConfig, SlamError, Tracking
+from replay.slam.mapping import GlobalGrid, ScanBuilder
+
+DT_NS = 100_000_000
+CAMERA = PinholeCamera.from_hfov(160, 120, 90.0)
+SLAM_CAMERA = dataclasses.replace(CAMERA, cx=CAMERA.cx + 0.5)  # see test_slam_tracking
+
+
+@pytest.fixture(scope="module")
+def scene():
+    spec = generate_apartment(1, 40.0)
+    return spec, ground_truth_map(spec)
+
+
+@pytest.fixture(scope="module")
+def look_around(scene):
+    """Outputs of a 360° turn at the start, and the final map."""
+    spec, _ = scene
+    with World(spec, CAMERA) as world:
+        slam = Slam(SlamConfig(), SLAM_CAMERA)
+        outs = []
+        for k in range(121):
+            outs.append(slam.step(*world.render(), k * DT_NS))
+            world.step(Action.LEFT)
+        return outs, slam.map()
+
+
+def _to_scene(grid, spec, rows, cols):
+    """Scene-frame (x, y) of map cells, through the known start pose."""
+    T = se2_to_matrix(*spec.start)
+    xs = grid.origin[0] + (cols + 0.5) * grid.resolution
+    ys = grid.origin[1] + (rows + 0.5) * grid.resolution
+    return T[0, 0] * xs + T[0, 1] * ys + T[0, 3], T[1, 0] * xs + T[1, 1] * ys + T[1, 3]
+
+
+def test_grid_is_emitted_once_a_second_of_simulated_time(look_around):
+    outs, _ = look_around
+    emitted = [k for k, o in enumerate(outs) if o.grid is not None]
+    assert emitted == list(range(0, 121, 10))
+    g = outs[-1].grid
+    assert g.data.dtype == np.int8 and set(np.unique(g.data)) <= {-1, 0, 100}
+    assert g.resolution == pytest.approx(0.05)
+
+
+def test_look_around_map_agrees_with_the_ground_truth(scene, look_around):
+    spec, gt = scene
+    _, grid = look_around
+    near_occ = ndimage.binary_dilation(gt.data == OCCUPIED, structure=np.ones((5, 5), bool))
+    for label, truth, min_agree in ((OCCUPIED, near_occ, 0.8), (FREE, gt.data == FREE, 0.9)):
+        rows, cols = np.nonzero(grid.data == label)
+        x, y = _to_scene(grid, spec, rows, cols)
+        gc = np.floor((x - gt.origin[0]) / gt.resolution).astype(int)
+        gr = np.floor((y - gt.origin[1]) / gt.resolution).astype(int)
+        ok = (gr >= 0) & (gr < gt.shape[0]) & (gc >= 0) & (gc < gt.shape[1])
+        agree = np.count_nonzero(truth[gr[ok], gc[ok]]) / max(1, len(rows))
+        assert agree >= min_agree, (label, agree)
+    assert grid.known_area_m2() > 5.0
+
+
+def test_nan_and_zero_depth_are_missing_not_obstacles():
+    cfg = SlamConfig()
+    builder = ScanBuilder(CAMERA, 1.25, cfg.grid_cell_size, cfg.grid_range_min, cfg.grid_range_max,
+                          cfg.grid_min_obstacle_height, cfg.grid_max_obstacle_height, 1, True)
+    depth = np.full((CAMERA.height, CAMERA.width), 2.0, np.float32)   # a wall 2 m ahead
+    depth[:, :80] = 0.0
+    scan = builder.build(depth)
+    assert len(scan.hits) > 0 and np.all(scan.hits[:, 0] > 1.9)
+    # the left half (y > 0 in base_link) had no depth: no obstacle, no free space there
+    assert np.all(scan.hits[:, 1] <= 0.05) and np.all(scan.ray_ends[:, 1] <= 0.05)
+    slam = Slam(cfg, SLAM_CAMERA)
+    nan = depth.copy()
+    nan[:, :80] = np.nan
+    out = slam.step(np.zeros((120, 160, 3), np.uint8), nan, 0)
+    grid = slam.map()
+    rows, cols = np.nonzero(grid.data == OCCUPIED)
+    ys = grid.origin[1] + (rows + 0.5) * grid.resolution
+    assert len(rows) > 0 and np.all(ys <= 0.05)
+    assert out.tracking == Tracking.OK
+
+
+def test_global_grid_follows_a_moved_keyframe():
+    cfg = SlamConfig()
+    builder = ScanBuilder(CAMERA, 1.25, 0.05, 0.1, 4.0, 0.05, 1.4, 2, True)
+    depth = np.full((CAMERA.height, CAMERA.width), 2.0, np.float32)
+    scan = builder.build(depth)
+    g = GlobalGrid(0.05, cfg.grid_occupied_ratio)
+    g.add(scan, np.eye(4))
+    before = g.to_grid()
+    g.add(scan, np.eye(4), -1)
+    g.add(scan, se2_to_matrix(0.0, 0.0, math.pi / 2))
+    after = g.to_grid()
+    occ_before = np.argwhere(before.data == OCCUPIED)
+    occ_after = np.argwhere(after.data == OCCUPIED)
+    # the wall ahead (+x) moved to the left (+y)
+    xb = before.origin[0] + occ_before[:, 1].mean() * 0.05
+    ya = after.origin[1] + occ_after[:, 0].mean() * 0.05
+    assert xb > 1.8 and ya > 1.8
+    assert np.count_nonzero(after.data >= 0) == pytest.approx(np.count_nonzero(before.data >= 0), rel=0.1)
+
+
+def test_depth_source_callable_replaces_sensor_depth():
+    calls = []
+
+    def net(rgb):
+        calls.append(rgb.shape)
+        return np.full(rgb.shape[:2], 2.0, np.float32)
+
+    slam = Slam(SlamConfig(), SLAM_CAMERA, depth_source=net)
+    out = slam.step(np.zeros((120, 160, 3), np.uint8), None, 0)
+    assert calls == [(120, 160, 3)] and out.n_keyframes == 1
+    assert np.count_nonzero(slam.map().data == OCCUPIED) > 0
+
+    def broken(rgb):
+        raise RuntimeError("model not loaded")
+
+    with pytest.raises(SlamError, match="depth source failed: model not loaded"):
+        Slam(SlamConfig(), SLAM_CAMERA, depth_source=broken).step(np.zeros((120, 160, 3), np.uint8), None, 0)
+
+
+@pytest.mark.parametrize("rgb, depth, match", [
+    (np.zeros((120, 160), np.uint8), np.zeros((120, 160), np.float32), "rgb must be a uint8 array"),
+    (np.zeros((120, 160, 3), np.float32), np.zeros((120, 160), np.float32), "rgb must be a uint8 array"),
+    (np.zeros((240, 320, 3), np.uint8), np.zeros((240, 320), np.float32), r"shape \(120, 160, 3\)"),
+    (np.zeros((120, 160, 3), np.uint8), np.zeros((120, 161), np.float32), r"depth must be an array of shape"),
+    (np.zeros((120, 160, 3), np.uint8), np.zeros((120, 160), np.int32), "float32/float64 metres or uint16"),
+    (np.zeros((120, 160, 3), np.uint8), None, "depth must be an array"),
+])
+def test_wrong_image_shape_or_dtype_is_a_clear_error(rgb, depth, match):
+    slam = Slam(SlamConfig(), SLAM_CAMERA)
+    with pytest.raises(SlamError, match=match) as info:
+        slam.step(rgb, depth, 0)
+    assert isinstance(info.value, ValueError) and isinstance(info.value, VslamError)
+
+
+def test_uint16_millimetre_depth_is_read_as_metres():
+    a, b = Slam(SlamConfig(), SLAM_CAMERA), Slam(SlamConfig(), SLAM_CAMERA)
+    rgb = np.zeros((120, 160, 3), np.uint8)
+    a.step(rgb, np.full((120, 160), 2.0, np.float32), 0)
+    b.step(rgb, np.full((120, 160), 2000, np.uint16), 0)
+    assert np.array_equal(a.map().data, b.map().data)
+
+
+def test_config_uses_rtabmap_names_and_rejects_unknown_keys():
+    cfg = from_dict(SlamConfig, {"Grid/CellSize": 0.1, "Odom/Strategy": "intensity", "Vis/MinInliers": 30})
+    assert (cfg.grid_cell_size, cfg.odom_strategy, cfg.vis_min_inliers) == (0.1, "intensity", 30)
+    assert from_toml(SlamConfig, to_toml(cfg)) == cfg
+    with pytest.raises(ConfigError, match="Grid/CellSize"):
+        from_dict(SlamConfig, {"Grid/CellSiz": 0.1})
+    with pytest.raises(ConfigError, match="not one of"):
+        from_dict(SlamConfig, {"Odom/Strategy": "icp"})
+    with pytest.raises(ConfigError, match="out of range"):
+        from_dict(SlamConfig, {"Odom/KeyFrameThr": 1.5})
+    keys = [row[0] for row in describe(SlamConfig)]
+    for k in ("Grid/CellSize", "Grid/RangeMax", "Grid/RangeMin", "Grid/MaxObstacleHeight", "Grid/RayTracing",
+              "Odom/Strategy", "Odom/KeyFrameThr", "Vis/MinInliers", "RGBD/ProximityBySpace",
+              "RGBD/OptimizeMaxError", "Rtabmap/DetectionRate"):
+        assert k in keys
+
+
+def test_docs_table_lists_every_slam_parameter():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "slam.md").read_text()
+    for key, _, default, _ in describe(SlamConfig):
+        assert f"| `{key}` |" in text, f"docs/slam.md lacks {key}"
+
+
+def test_empty_odometry_iterations_are_refused_by_name():
+    cfg = from_dict(SlamConfig, {"Odom/Iterations": []})
+    with pytest.raises(SlamError, match="Odom/Iterations"):
+        Slam(cfg, SLAM_CAMERA)

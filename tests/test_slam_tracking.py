@@ -1,0 +1,183 @@
+"""SLAM on frames rendered in the simulator: odometry, loss, relocalisation, loops, determinism."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from recorder.agent.actions import Action
+from recorder.sim import World, generate_apartment
+from replay.camera import PinholeCamera
+from replay.config import apply_overrides
+from replay.geometry import matrix_to_se2, se2_to_matrix, wrap_angle
+from replay.slam import Slam, SlamConfig, Tracking
+
+DT_NS = 100_000_000
+CAMERA = PinholeCamera.from_hfov(160, 120, 90.0)
+# The simulator renders with its principal point half a pixel right of the nominal
+# (W - 1) / 2 (measured: depth reprojection residuals drop 7x with it).  SLAM gets the
+# camera the images really have.
+SLAM_CAMERA = dataclasses.replace(CAMERA, cx=CAMERA.cx + 0.5)
+
+
+@pytest.fixture(scope="module")
+def world():
+    spec = generate_apartment(1, 40.0)
+    with World(spec, CAMERA) as w:
+        yield w
+
+
+def _error(world, start, out) -> tuple[float, float]:
+    """(position error m, |yaw error| deg) of a SLAM pose against the truth in the map frame."""
+    truth = np.linalg.inv(se2_to_matrix(*start)) @ se2_to_matrix(*world.pose)
+    x, y, yaw = matrix_to_se2(np.linalg.inv(truth) @ out.pose)
+    return math.hypot(x, y), abs(math.degrees(wrap_angle(yaw)))
+
+
+def _open_heading(world, length: float) -> float:
+    """A heading from the start along which the robot can drive ``length`` metres (plus margin)."""
+    x0, y0, yaw0 = world.spec.start
+    for k in range(36):
+        yaw = yaw0 + math.radians(10 * k)
+        if all(not world.collides(x0 + d * math.cos(yaw), y0 + d * math.sin(yaw))
+               for d in np.arange(0.1, length + 0.6, 0.1)):
+            return yaw
+    raise AssertionError("no open heading at the start")
+
+
+def _run(world, slam, actions, start=None):
+    start = start or world.pose
+    outs = []
+    for k, a in enumerate(actions):
+        rgb, depth = world.render()
+        outs.append(slam.step(rgb, depth, k * DT_NS))
+        if a is not None:
+            world.step(a)
+    return start, outs
+
+
+def test_straight_drive_of_one_metre_is_estimated_within_3cm_and_1deg(world):
+    x0, y0, _ = world.spec.start
+    world.set_pose(x0, y0, _open_heading(world, 1.0))
+    slam = Slam(SlamConfig(), SLAM_CAMERA)
+    start, outs = _run(world, slam, [Action.FORWARD] * 40 + [None])
+    assert all(o.tracking != Tracking.LOST for o in outs)
+    dist, dyaw = _error(world, start, outs[-1])
+    assert math.hypot(*outs[-1].pose2d[:2]) == pytest.approx(1.0, abs=0.03)
+    assert dist < 0.03 and dyaw < 1.0
+
+
+def test_turn_in_place_of_360_degrees_is_estimated_within_2deg_and_5cm(world):
+    world.set_pose(*world.spec.start)
+    cfg = apply_overrides(SlamConfig(), ["RGBD/LoopClosure=false"])
+    slam = Slam(cfg, SLAM_CAMERA)
+    start, outs = _run(world, slam, [Action.LEFT] * 120 + [None])
+    assert all(o.tracking != Tracking.LOST for o in outs)
+    dist, dyaw = _error(world, start, outs[-1])
+    assert dyaw < 2.0 and dist < 0.05
+    # the half-turn is seen as a half-turn, not as identity
+    assert abs(outs[60].pose2d[2]) == pytest.approx(math.pi, abs=math.radians(3))
+
+
+def test_textureless_or_depthless_frame_raises_lost_instead_of_returning_identity(world):
+    world.set_pose(*world.spec.start)
+    slam = Slam(SlamConfig(), SLAM_CAMERA)
+    _, outs = _run(world, slam, [Action.LEFT] * 10)
+    good = outs[-1]
+    assert good.tracking == Tracking.OK and abs(good.pose2d[2]) > math.radians(20)
+    h, w = CAMERA.height, CAMERA.width
+    # a plain wall filling the view: no texture and one plane, nothing constrains the motion
+    plain = slam.step(np.full((h, w, 3), 128, np.uint8), np.full((h, w), 0.6, np.float32), 10 * DT_NS)
+    assert plain.tracking == Tracking.LOST and plain.n_losses == 1
+    assert np.array_equal(plain.pose, good.pose)       # the last good pose, not identity
+    nodepth = slam.step(world.render()[0], np.zeros((h, w), np.float32), 11 * DT_NS)
+    assert nodepth.tracking == Tracking.LOST and nodepth.n_losses == 1   # one loss event, still lost
+    nan = slam.step(world.render()[0], np.full((h, w), np.nan, np.float32), 12 * DT_NS)
+    assert nan.tracking == Tracking.LOST
+
+
+def test_revisiting_a_place_after_a_loss_relocalises_and_resumes_tracking(world):
+    world.set_pose(*world.spec.start)
+    slam = Slam(SlamConfig(), SLAM_CAMERA)
+    start, outs = _run(world, slam, [Action.LEFT] * 40)    # keyframes over 120° of view
+    h, w = CAMERA.height, CAMERA.width
+    t = len(outs)
+    # blinded for 2 s while turning back 60°
+    for _ in range(20):
+        out = slam.step(world.render()[0], np.zeros((h, w), np.float32), t * DT_NS)
+        assert out.tracking == Tracking.LOST
+        world.step(Action.RIGHT)
+        t += 1
+    states = []
+    for _ in range(10):
+        rgb, depth = world.render()
+        out = slam.step(rgb, depth, t * DT_NS)
+        states.append(out.tracking)
+        t += 1
+    assert Tracking.RELOCALISED in states
+    assert states[-1] == Tracking.OK and out.n_losses == 1
+    dist, dyaw = _error(world, start, out)
+    assert dist < 0.05 and dyaw < 2.0
+
+
+def _out_and_back(world) -> list:
+    """Look around, drive out 1 m, turn back, return, turn to the start heading."""
+    x0, y0, yaw0 = world.spec.start
+    heading = _open_heading(world, 1.0)
+    world.set_pose(x0, y0, yaw0)
+    turn = int(round(math.degrees(wrap_angle(heading - yaw0)) / 3.0)) % 120
+    return ([Action.LEFT] * (120 + turn) + [Action.FORWARD] * 40 + [Action.LEFT] * 60
+            + [Action.FORWARD] * 40 + [Action.LEFT] * 60 + [None])
+
+
+def test_loop_back_to_the_start_closes_and_shrinks_the_final_error(world):
+    errors = {}
+    for loop in (False, True):
+        actions = _out_and_back(world)
+        cfg = apply_overrides(SlamConfig(), [f"RGBD/LoopClosure={'true' if loop else 'false'}"])
+        slam = Slam(cfg, SLAM_CAMERA)
+        start, outs = _run(world, slam, actions)
+        dist, dyaw = _error(world, start, outs[-1])
+        errors[loop] = (dist, dyaw, outs[-1].n_loop_closures)
+    assert errors[False][2] == 0 and errors[True][2] >= 1
+    assert errors[True][0] < errors[False][0]
+    assert errors[True][0] < 0.03 and errors[True][1] < 1.0
+
+
+def test_two_runs_on_the_same_frames_give_identical_outputs(world):
+    world.set_pose(*world.spec.start)
+    frames = []
+    for a in [Action.LEFT] * 30 + [Action.FORWARD] * 15:
+        frames.append(world.render())
+        world.step(a)
+    runs = []
+    for _ in range(2):
+        slam = Slam(SlamConfig(), SLAM_CAMERA)
+        runs.append([slam.step(rgb, d, k * DT_NS) for k, (rgb, d) in enumerate(frames)])
+    for a, b in zip(*runs):
+        assert a.pose.tobytes() == b.pose.tobytes()
+        assert (a.fitness, a.inlier_rmse, a.tracking, a.n_keyframes) == (b.fitness, b.inlier_rmse, b.tracking,
+                                                                          b.n_keyframes)
+        assert (a.grid is None) == (b.grid is None)
+        if a.grid is not None:
+            assert a.grid.origin == b.grid.origin and a.grid.data.tobytes() == b.grid.data.tobytes()
+
+
+def test_reset_countdown_restarts_tracking_from_the_last_pose_when_relocalisation_fails(world):
+    world.set_pose(*world.spec.start)
+    # relocalisation made impossible: no near keyframes searched, no appearance match enough
+    cfg = apply_overrides(SlamConfig(), ["Odom/ResetCountdown=5", "RGBD/LocalRadius=0.0",
+                                         "Vis/MinInliers=10000"])
+    slam = Slam(cfg, SLAM_CAMERA)
+    _, outs = _run(world, slam, [Action.LEFT] * 5)
+    last = outs[-1]
+    h, w = CAMERA.height, CAMERA.width
+    lost = slam.step(world.render()[0], np.zeros((h, w), np.float32), 5 * DT_NS)
+    assert lost.tracking == Tracking.LOST
+    states = [slam.step(*world.render(), (6 + k) * DT_NS) for k in range(6)]
+    assert [o.tracking for o in states[:4]] == [Tracking.LOST] * 4
+    assert states[4].tracking == Tracking.OK and states[4].is_keyframe
+    assert np.array_equal(states[4].pose, last.pose) and states[-1].n_losses == 1

@@ -7,7 +7,7 @@ Layout of a dataset folder (LeRobot-style: plain files and one description)::
 
 Each row is one camera frame: RGB (raw rgb8 bytes), depth (raw float32 metres,
 0 = missing), height, width, intrinsics K = (fx, fy, cx, cy), the ground-truth
-camera pose (4×4, row-major; null where the log has none), scene id, session
+pose of /ground_truth/pose (4×4, row-major; null where the log has none), scene id, session
 id, log time and frame index. The split is by scene, decided before any pixel
 is read, so a scene's frames all land in one split and the shards of one split
 hold no other scene. Memory stays bounded: logs are streamed, and at most one
@@ -20,139 +20,18 @@ import hashlib
 import json
 import math
 import os
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
 from replay.depth.errors import DepthError
+from replay.depth.pairs import Pair, describe_log, find_logs, read_pairs
 
 FORMAT = "vslam-depth-pairs"
 FORMAT_VERSION = 1
 SPLITS = ("train", "val", "test")
-COLOR, DEPTH, INFO, GT_POSE = ("/camera/color/image_raw", "/camera/depth/image_raw",
-                               "/camera/color/camera_info", "/ground_truth/pose")
-
-
-@dataclass
-class Pair:
-    """One camera frame of a log with its depth."""
-
-    rgb: np.ndarray            # (H, W, 3) uint8
-    depth: np.ndarray          # (H, W) float32 metres, 0 = missing
-    K: tuple[float, float, float, float]
-    pose: np.ndarray | None    # (4, 4) ground-truth camera pose
-    scene: str
-    session: str
-    t_ns: int
-    frame: int
-
-
-@dataclass
-class LogSource:
-    """A log to read pairs from, with what its metadata says."""
-
-    path: Path
-    scene: str
-    session: str
-    mode: str = ""
-
-
-def find_logs(inputs: Sequence[str | os.PathLike[str]]) -> list[Path]:
-    """The MCAP files named, or found (recursively, sorted) in the folders named.
-
-    Raises:
-        DepthError: an input does not exist, or no log was found.
-    """
-    logs: list[Path] = []
-    for item in inputs:
-        p = Path(item)
-        if p.is_dir():
-            logs += sorted(q for q in p.rglob("*.mcap") if q.is_file())
-        elif p.exists():
-            logs.append(p)
-        else:
-            raise DepthError(f"{p}: no such log or folder")
-    if not logs:
-        raise DepthError(f"no .mcap logs in {', '.join(map(str, inputs))}")
-    return logs
-
-
-def describe_log(path: Path) -> LogSource:
-    """Scene and session ids of a log, from its ``session`` / ``scene`` metadata.
-
-    Raises:
-        DepthError: the log has no depth or no color images (or is not a log).
-    """
-    from replay.log import LogReader, MissingTopicsError
-    from replay.log.errors import LogError
-
-    try:
-        with LogReader(path, required_topics=[COLOR, DEPTH, INFO], warn=False) as log:
-            meta = log.metadata()
-    except MissingTopicsError as err:
-        raise DepthError(f"{path}: cannot make image–depth pairs: {err}") from err
-    except LogError as err:
-        raise DepthError(str(err)) from err
-    sess = meta.get("session", {})
-    scene = sess.get("scene")
-    if not scene and "spec" in meta.get("scene", {}):
-        try:
-            scene = json.loads(meta["scene"]["spec"]).get("id")
-        except (ValueError, AttributeError):
-            scene = None
-    if not scene:
-        warnings.warn(f"{path}: no scene id in its metadata; using the file name as the scene")
-        scene = path.stem
-    parts = [sess.get(k) for k in ("variant", "mode", "seed") if sess.get(k) not in (None, "")]
-    session = "/".join([str(scene), *map(str, parts)]) if parts else path.stem
-    return LogSource(path, str(scene), session, str(sess.get("mode", "")))
-
-
-def read_pairs(src: LogSource, stride: int = 1) -> Iterator[Pair]:
-    """The log's frames that have both an RGB and a depth image, every ``stride``-th one.
-
-    A frame's images and pose share one log time; 16UC1 depth (mm) becomes metres.
-    """
-    from replay.log import LogReader
-    from replay.log.errors import LogError
-
-    try:
-        with LogReader(src.path, warn=False) as log:
-            cam = log.camera()
-            K = (float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy))
-            cur: dict[str, Any] = {}
-            t_cur: int | None = None
-            n = 0
-            for m in log.messages([COLOR, DEPTH, GT_POSE]):
-                if m.log_time_ns != t_cur:
-                    if COLOR in cur and DEPTH in cur:
-                        if n % stride == 0:
-                            yield _pair(cur, K, src, t_cur, n)
-                        n += 1
-                    cur, t_cur = {}, m.log_time_ns
-                cur[m.topic] = m.value
-            if COLOR in cur and DEPTH in cur and n % stride == 0:
-                yield _pair(cur, K, src, t_cur, n)
-    except LogError as err:
-        raise DepthError(str(err)) from err
-
-
-def _pair(cur: dict[str, Any], K: tuple, src: LogSource, t_ns: int | None, frame: int) -> Pair:
-    rgb = np.asarray(cur[COLOR])
-    depth = np.asarray(cur[DEPTH])
-    if depth.dtype == np.uint16:
-        depth = depth.astype(np.float32) / 1000.0
-    depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
-    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
-        raise DepthError(f"{src.path}: color image at {t_ns} ns is {rgb.dtype} {rgb.shape}, expected rgb8")
-    if depth.shape != rgb.shape[:2]:
-        raise DepthError(f"{src.path}: depth {depth.shape} and color {rgb.shape[:2]} sizes differ at {t_ns} ns")
-    pose = cur.get(GT_POSE)
-    return Pair(rgb, depth, K, None if pose is None else np.asarray(pose.matrix, np.float64),
-                src.scene, src.session, int(t_ns or 0), frame)
 
 
 def assign_splits(scenes: Iterable[str], val_frac: float = 0.1, test_frac: float = 0.1,

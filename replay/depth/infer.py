@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import os
-from typing import Sequence
+from contextlib import contextmanager
+from typing import Iterator, Sequence
 
 import cv2
 import numpy as np
@@ -12,6 +13,20 @@ import torch
 from replay.depth.data import resize_rgb
 from replay.depth.errors import DepthError
 from replay.depth.model import FastDepth
+
+
+@contextmanager
+def pinned_threads(n: int | None) -> Iterator[None]:
+    """torch's intra-op CPU threads set to ``n`` (None: left as they are) for the block."""
+    if n is None or n == torch.get_num_threads():
+        yield
+        return
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
 
 
 def pick_device(device: str = "auto") -> torch.device:
@@ -27,16 +42,21 @@ class DepthSource:
     """Callable RGB (H, W, 3) uint8 → depth (H, W) float32 metres, any H, W.
 
     The image is resized to the network's input, predicted, and the prediction
-    resized back bilinearly. Deterministic: eval mode, no randomness; on the
-    CPU, results are bit-identical for the same thread count.
+    resized back bilinearly. Deterministic: eval mode, no randomness, and on the
+    CPU a pinned thread count (bit-identical results for the same input). One
+    thread also keeps torch's OpenMP pool from fighting Open3D's beside it in the
+    SLAM loop: unpinned, a call took 50× longer there.
 
     Args:
         model: the network (eval mode is set here).
         device: where it runs.
         ckpt_path: where it came from (for messages).
+        threads: CPU threads for each call (None: torch's current setting).
     """
 
-    def __init__(self, model: FastDepth, device: torch.device | str = "cpu", ckpt_path: str = ""):
+    def __init__(self, model: FastDepth, device: torch.device | str = "cpu", ckpt_path: str = "",
+                 threads: int | None = 1):
+        self.threads = threads
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
         self.cfg = model.cfg
@@ -61,7 +81,8 @@ class DepthSource:
         t = torch.from_numpy(np.ascontiguousarray(x)).to(self.device)
         if self.channels_last:
             t = t.contiguous(memory_format=torch.channels_last)
-        pred = self.model.predict(t)[:, 0].float().cpu().numpy()
+        with pinned_threads(self.threads if self.device.type == "cpu" else None):
+            pred = self.model.predict(t)[:, 0].float().cpu().numpy()
         out = []
         for im, d in zip(images, pred):
             if d.shape != im.shape[:2]:
@@ -74,12 +95,14 @@ class DepthSource:
         return self.predict_many([rgb])[0]
 
 
-def load_depth_source(ckpt_path: str | os.PathLike[str], device: str = "auto") -> DepthSource:
+def load_depth_source(ckpt_path: str | os.PathLike[str], device: str = "auto",
+                      threads: int | None = 1) -> DepthSource:
     """The monocular mode's depth source from a ``train-depth`` checkpoint.
 
     Args:
         ckpt_path: the checkpoint.
         device: ``auto`` (CUDA when present), ``cpu`` or ``cuda``.
+        threads: CPU threads per call, pinned (default 1).
 
     Returns:
         a callable RGB (H, W, 3) uint8 → depth (H, W) float32 metres.
@@ -90,4 +113,4 @@ def load_depth_source(ckpt_path: str | os.PathLike[str], device: str = "auto") -
     from replay.depth.checkpoint import load_checkpoint
 
     model, _ = load_checkpoint(ckpt_path)
-    return DepthSource(model, pick_device(device), str(ckpt_path))
+    return DepthSource(model, pick_device(device), str(ckpt_path), threads)

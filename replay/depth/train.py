@@ -10,10 +10,9 @@ from __future__ import annotations
 import math
 import os
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 import torch
@@ -23,24 +22,10 @@ from replay.depth.config import ModelConfig, TrainConfig
 from replay.depth.data import PairDataset
 from replay.depth.dataset import fingerprint, read_info
 from replay.depth.errors import DepthError
-from replay.depth.infer import DepthSource, pick_device
+from replay.depth.infer import DepthSource, pick_device, pinned_threads
 from replay.depth.losses import LOSSES
 from replay.depth.metrics import DepthMetrics
 from replay.depth.model import FastDepth, build_model
-
-
-@contextmanager
-def pinned_threads(n: int | None) -> Iterator[None]:
-    """torch's intra-op threads set to ``n`` (None: leave them) for the block."""
-    if n is None:
-        yield
-        return
-    old = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
 
 
 @dataclass
@@ -190,7 +175,9 @@ def train_depth(data: str | os.PathLike[str], out: str | os.PathLike[str], *, in
         train_d.update({"device": device.type, "seconds": round(seconds, 3), "samples": samples,
                         "weights_sha256": weights_hash(model)})
         save_checkpoint(out, model, data=_data_provenance(data, info), train=train_d,
-                        metrics={"val": metrics} if metrics else {}, history=history, init=init_prov, force=True)
+                        metrics={"train": {"loss": history["epoch_loss"][-1], "pairs": len(train_ds)},
+                                 **({"val": metrics} if metrics else {})},
+                        history=history, init=init_prov, force=True)
     png = None
     if plot:
         png = out.with_suffix(".loss.png")
@@ -240,7 +227,7 @@ def evaluate_depth(data: str | os.PathLike[str], ckpt: str | os.PathLike[str], *
                          f"pass --split or rebuild with test scenes")
     with pinned_threads(threads):
         model, ck = load_checkpoint(ckpt)
-        src = DepthSource(model, pick_device(device), str(ckpt))
+        src = DepthSource(model, pick_device(device), str(ckpt), threads)
         ds = PairDataset(data, split, None, max_pairs)
         m = DepthMetrics(model.cfg.min_depth, model.cfg.max_depth)
         bar = None

@@ -15,6 +15,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, metavar="REPORT", help="report folder to create")
     p.add_argument("--force", action="store_true", help="replace REPORT if it exists")
     p.add_argument("-j", "--jobs", type=int, default=1, help="evaluate this many logs in parallel")
+    p.add_argument("--compare", action="store_true",
+                   help="also a side-by-side table per scene (e.g. a recording and its SLAM re-runs)")
+    p.add_argument("--no-maps", action="store_true", help="skip the per-session map images")
     p.set_defaults(func=cmd_eval)
 
 
@@ -62,11 +65,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
     try:
         with atomic_output(args.output, args.force) as tmp:
             tmp.mkdir()
-            summary = write_report(metrics, tmp)
+            summary = write_report(metrics, tmp, compare=args.compare, map_images=not args.no_maps)
     except OSError as err:  # a full disk
         raise VslamError(f"cannot write {args.output}: {err.strerror or err}") from err
     for key, e in summary.items():
         print(f"{key}: {e['n_sessions']} sessions, losses {e['losses']:.1f}, finished {e['finished']:.2f} "
               f"of {e['n_scenes']}, finish time {e['finish_time_s']:.0f} s")
-    print(f"report: {args.output} (sessions.parquet, summary.json, table.md, coverage_*.png)")
+    print(f"report: {args.output}/report.md (with sessions.parquet, summary.json, table.md, figures, maps)")
     return 0

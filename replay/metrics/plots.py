@@ -73,3 +73,40 @@ def plot_coverage(series: dict[str, tuple[Sequence[float], Sequence[float]]], pa
         ax.set_title(title)
     fig.tight_layout()
     _save(fig, path)
+
+
+def plot_coverage_gains(summary: dict, size: str, path: Path, baseline: str = "base") -> None:
+    """The paper's Fig. 5/6 for one scene size: absolute coverage, absolute gain over the
+    baseline, relative coverage and relative gain, at the checkpoints."""
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)
+    base = summary.get(baseline)
+    panels = ((axes[0, 0], f"coverage_abs_{size}", 1.0, "absolute coverage (m²)"),
+              (axes[1, 0], f"coverage_rel_{size}", 100.0, "relative coverage (%)"))
+    for ax, key, scale, ylabel in panels:
+        gain_ax = axes[0, 1] if key.startswith("coverage_abs") else axes[1, 1]
+        for label, e in summary.items():
+            pts = [(int(k), v) for k, v in e[key].items() if v is not None]
+            if not pts:
+                continue
+            t = [0] + [p[0] for p in pts]
+            c = [0.0] + [scale * p[1] for p in pts]
+            ax.plot(t, c, marker=".", label=label)
+            if base is not None and label != baseline:
+                bpts = {int(k): v for k, v in base[key].items() if v is not None}
+                g = [(cp, scale * (v - bpts[cp])) for cp, v in pts if cp in bpts]
+                if g:
+                    gain_ax.plot([x[0] for x in g], [x[1] for x in g], marker=".", label=label)
+        ax.set_ylabel(ylabel)
+        gain_ax.set_ylabel(("absolute gain (m²)" if key.startswith("coverage_abs") else "relative gain (points)")
+                           + f" over {baseline}")
+        gain_ax.axhline(0.0, color="0.5", lw=0.8)
+    for ax in axes.ravel():
+        for cp in CHECKPOINTS_S:
+            ax.axvline(cp, color="0.92", lw=0.8, zorder=0)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="best", fontsize=7)
+    for ax in axes[1]:
+        ax.set_xlabel("time (s)")
+    fig.suptitle(f"{size} scenes ({'<' if size == 'small' else '≥'} 60 m²)")
+    fig.tight_layout()
+    _save(fig, path)

@@ -111,19 +111,88 @@ def table_markdown(summary: dict, with_paper: bool = True) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(metrics: list[SessionMetrics], out_dir: Path) -> dict:
-    """Write sessions.parquet, summary.json, table.md and coverage plots into ``out_dir``."""
+def compare_markdown(rows: list[dict]) -> str:
+    """Side by side per scene and seed: each label's final relative coverage, map IoU and losses
+    (e.g. a recording against its SLAM re-runs with other parameters)."""
+    labels = sorted({r["label"] for r in rows}, key=lambda k: (_variant_key(k.split(" ")[0]), k))
+    by_key: dict[tuple, dict[str, dict]] = defaultdict(dict)
+    for r in rows:
+        by_key[(r["scene"], r["seed"], r["mode"])][r["label"]] = r
+    last = CHECKPOINTS_S[-1]
+    head = "| scene | seed | " + " | ".join(f"{lab}: C_rel {last} s / IoU / losses" for lab in labels) + " |"
+    lines = [head, "|---|---:|" + "---:|" * len(labels)]
+    for (scene, seed, _), cells in sorted(by_key.items()):
+        vals = []
+        for lab in labels:
+            r = cells.get(lab)
+            if r is None:
+                vals.append("–")
+            else:
+                iou = "–" if r["map_iou"] is None else f"{r['map_iou']:.3f}"
+                vals.append(f"{100 * r[f'coverage_rel_{last}']:.1f} % / {iou} / {r['losses']}")
+        lines.append(f"| {scene} | {seed} | " + " | ".join(vals) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def report_markdown(summary: dict, rows: list[dict], figures: list[str], maps: list[str],
+                    compare: bool) -> str:
+    """``report.md``: the table, the figures, every session, and what the numbers mean."""
+    n = len(rows)
+    scenes = len({r["scene"] for r in rows})
+    durations = sorted({r["duration_s"] for r in rows})
+    lines = ["# Exploration report", "",
+             f"{n} sessions over {scenes} scenes; session lengths {durations[0]:.0f}–{durations[-1]:.0f} s.", "",
+             "## Table 1", "", table_markdown(summary), "",
+             "Losses: tracking-loss events of one run over the whole scene set, averaged over repeats. "
+             "Finished: scenes reaching 95 % relative coverage, averaged over repeats. Finish time: mean "
+             "time to 95 %, an unfinished session counting with its full length.", "",
+             "## Coverage", ""]
+    lines += [f"![{f}]({f})" for f in figures]
+    lines += ["", "Relative coverage is the paper's: known SLAM-map cells over known ground-truth cells "
+              "(it can pass 100 % when SLAM maps space the ground truth does not hold, e.g. with drift). "
+              "`coverage_aligned` in sessions.parquet counts only cells that agree with the ground truth "
+              "after aligning by the known start pose; `map_iou` is those over the cells known in either map.", "",
+              "| variant | C_rel small 240 s | C_rel large 240 s | map IoU | aligned coverage |",
+              "|---|---:|---:|---:|---:|"]
+    last = str(CHECKPOINTS_S[-1])
+    for key, e in summary.items():
+        def pct(v):
+            return "–" if v is None else f"{100 * v:.1f} %"
+        iou = "–" if e["map_iou"] is None else f"{e['map_iou']:.3f}"
+        lines.append(f"| {key} | {pct(e['coverage_rel_small'][last])} | {pct(e['coverage_rel_large'][last])} | "
+                     f"{iou} | {pct(e['coverage_aligned'])} |")
+    if compare:
+        lines += ["", "## Side by side", "", compare_markdown(rows)]
+    lines += ["", "## Sessions", "", "| log | scene | m² | label | seed | C_rel end | finish (s) | losses | "
+              "path (m) | IoU |", "|---|---|---:|---|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        fin = "–" if r["finish_time_s"] is None else f"{r['finish_time_s']:.0f}"
+        iou = "–" if r["map_iou"] is None else f"{r['map_iou']:.3f}"
+        lines.append(f"| {r['path']} | {r['scene']} | {r['area_m2']:.0f} | {r['label']} | {r['seed']} | "
+                     f"{100 * r[f'coverage_rel_{last}']:.1f} % | {fin} | {r['losses']} | {r['path_length_m']:.1f} | "
+                     f"{iou} |")
+    if maps:
+        lines += ["", "## Maps (SLAM map aligned by the start pose, beside the ground truth)", ""]
+        lines += [f"![{m}]({m})" for m in maps]
+    return "\n".join(lines) + "\n"
+
+
+def write_report(metrics: list[SessionMetrics], out_dir: Path, *, compare: bool = False,
+                 map_images: bool = True) -> dict:
+    """Write sessions.parquet, summary.json, table.md, coverage figures, map images and report.md."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from replay.metrics.plots import plot_coverage
+    from replay.metrics.plots import plot_coverage, plot_coverage_gains, plot_maps
 
-    rows = sorted((session_row(m) for m in metrics), key=lambda r: (r["scene"], r["variant"], r["mode"], r["seed"]))
-    table = pa.Table.from_pylist(rows)
-    pq.write_table(table, out_dir / "sessions.parquet")
+    pairs = sorted(((session_row(m), m) for m in metrics),
+                   key=lambda p: (p[0]["scene"], p[0]["label"], p[0]["mode"], p[0]["seed"], p[0]["path"]))
+    rows = [p[0] for p in pairs]
+    pq.write_table(pa.Table.from_pylist(rows), out_dir / "sessions.parquet")
     summary = summarize(rows)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n")
     (out_dir / "table.md").write_text(table_markdown(summary))
+    figures = []
     for size in ("small", "large"):
         series = {}
         for key, e in summary.items():
@@ -133,4 +202,19 @@ def write_report(metrics: list[SessionMetrics], out_dir: Path) -> dict:
         if series:
             plot_coverage(series, out_dir / f"coverage_{size}.png",
                           title=f"{size} scenes ({'<' if size == 'small' else '≥'} 60 m²)")
+            plot_coverage_gains(summary, size, out_dir / f"coverage_gains_{size}.png")
+            figures += [f"coverage_{size}.png", f"coverage_gains_{size}.png"]
+    maps = []
+    if map_images:
+        (out_dir / "maps").mkdir(exist_ok=True)
+        for row, m in pairs:
+            if m.final_map is None or m.ground_truth is None or m.T_world_map is None:
+                continue
+            name = f"maps/{Path(row['path']).stem}.png"
+            plot_maps(m.final_map, m.ground_truth, m.T_world_map, out_dir / name, trajectory=m.trajectory,
+                      title=f"{row['scene']} ({row['area_m2']:.0f} m²), {row['label']}, seed {row['seed']}")
+            maps.append(name)
+    if compare:
+        (out_dir / "compare.md").write_text(compare_markdown(rows))
+    (out_dir / "report.md").write_text(report_markdown(summary, rows, figures, maps, compare))
     return summary

@@ -164,8 +164,16 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
     from replay.slam import Slam
 
     source = str(source)
-    with LogReader(source, required_topics=(RGB, DEPTH, "/camera/color/camera_info")) as log:
+    with LogReader(source) as log:
         meta = log.metadata()
+        if check and "replay" in meta:
+            raise ReplayError(f"{source} is a derived log (a SLAM re-run of {meta['replay'].get('source', '?')}): "
+                              "it has nothing recorded to check against; check the source log")
+        missing = [t for t in (RGB, DEPTH, "/camera/color/camera_info") if t not in log.topics]
+        if missing:
+            from replay.log import MissingTopicsError
+            raise MissingTopicsError(f"{source}: missing required topic(s) {', '.join(missing)}; "
+                                     f"has {', '.join(sorted(log.topics)) or 'none'}")
         tree = recorded_config(meta, source)
         slam_cfg = resolve_slam_config(tree, list(overrides))
         camera = log.camera()

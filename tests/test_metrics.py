@@ -1,0 +1,98 @@
+"""Exploration metrics on hand-built logs and series, and reports over two variants."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from replay.grid import OccupancyGrid
+from replay.log import LogWriter, SlamStatus, Transform
+from replay.metrics.report import summarize, write_report
+from replay.metrics.session import SessionMetrics, evaluate_log
+
+RES = 0.05
+
+
+def _grid(known: int, shape=(40, 50), occupied: int = 0) -> OccupancyGrid:
+    data = np.full(shape, -1, np.int8)
+    flat = data.reshape(-1)
+    flat[:known] = 0
+    flat[:occupied] = 100
+    return OccupancyGrid(data, RES, (0.0, 0.0))
+
+
+def _hand_log(path, counts_at: dict[float, int], gt_known: int = 1000, variant: str = "orient", seed: int = 0,
+              scene: str = "bench31/03", area: float = 32.0, losses_at: dict[float, int] | None = None):
+    losses_at = losses_at or {}
+    with LogWriter(path) as log:
+        log.add_metadata("session", {"scene": scene, "variant": variant, "mode": "rgbd", "seed": str(seed)})
+        log.add_metadata("scene", {"spec": json.dumps({"id": scene, "area_m2": area})})
+        log.write("/tf_static", [Transform("world", "map", np.eye(4))], 0)
+        log.write("/ground_truth/map", _grid(gt_known, occupied=100), 0, frame_id="world")
+        losses = 0
+        for t in sorted(set(counts_at) | set(losses_at)):
+            ns = int(round(t * 1e9))
+            losses = losses_at.get(t, losses)
+            log.write("/slam/status", SlamStatus(state=1, n_losses=losses), ns)
+            if t in counts_at:
+                log.write("/slam/map", _grid(counts_at[t]), ns)
+    return path
+
+
+def test_coverage_on_a_hand_built_log_equals_the_count_by_hand(tmp_path):
+    p = _hand_log(tmp_path / "h.mcap", {15.0: 200, 30.0: 500, 60.0: 960}, gt_known=1000)
+    m = evaluate_log(p)
+    assert m.gt_known_m2 == pytest.approx(1000 * RES * RES)
+    assert m.coverage_at(15) == (pytest.approx(200 * RES * RES), pytest.approx(0.2))
+    assert m.coverage_at(45) == (pytest.approx(500 * RES * RES), pytest.approx(0.5))
+    assert m.coverage_at(240) == (pytest.approx(960 * RES * RES), pytest.approx(0.96))
+    assert m.coverage_at(10) == (0.0, 0.0)
+
+
+def test_finished_and_finish_time_on_a_constructed_series():
+    m = SessionMetrics(path="x", scene="s", variant="base", mode="rgbd", seed=0, label="base", area_m2=40,
+                       size="small", duration_s=240, gt_known_m2=10.0, times_s=[1.0, 2.0, 3.0, 4.0],
+                       coverage_abs_m2=[5, 9.4, 9.5, 9.9], coverage_rel=[0.5, 0.94, 0.95, 0.99])
+    assert m.finished and m.finish_time_s == 3.0
+    m.coverage_rel = [0.5, 0.94, 0.949]
+    m.times_s = m.times_s[:3]
+    assert not m.finished and m.finish_time_s is None
+
+
+def test_summary_counts_losses_finished_and_finish_time_per_run():
+    def row(scene, variant, seed, finished, t, losses, size="small"):
+        r = {"scene": scene, "variant": variant, "label": variant, "mode": "rgbd", "seed": seed, "size": size,
+             "finished": finished, "finish_time_s": t if finished else None, "duration_s": 240.0,
+             "losses": losses, "map_iou": None, "coverage_aligned": None}
+        for cp in (15, 30, 45, 60, 75, 90, 120, 150, 180, 210, 240):
+            r[f"coverage_rel_{cp}"] = 0.5
+            r[f"coverage_abs_{cp}"] = 10.0
+        return r
+    rows = [row("a", "base", 0, True, 100, 2), row("b", "base", 0, False, None, 3),
+            row("a", "base", 1, True, 120, 1), row("b", "base", 1, True, 200, 0)]
+    s = summarize(rows)["base"]
+    assert s["losses"] == pytest.approx((5 + 1) / 2)      # per run over the scene set, mean over repeats
+    assert s["finished"] == pytest.approx((1 + 2) / 2)
+    assert s["finish_time_s"] == pytest.approx((100 + 240 + 120 + 200) / 4)
+    assert s["n_scenes"] == 2 and s["n_repeats"] == 2
+
+
+def test_a_report_is_produced_for_logs_of_two_variants(tmp_path):
+    logs = [_hand_log(tmp_path / f"{v}{s}.mcap", {15.0: 300 + 100 * i, 90.0: 900 + 60 * i}, variant=v, seed=s,
+                      losses_at={50.0: 2 - i})
+            for i, v in enumerate(("base", "orient")) for s in (0, 1)]
+    out = tmp_path / "report"
+    out.mkdir()
+    summary = write_report([evaluate_log(p) for p in logs], out, compare=True)
+    assert list(summary) == ["base", "orient"]
+    assert summary["base"]["finished"] == 0.0 and summary["orient"]["finished"] == 1.0
+    assert summary["orient"]["finish_time_s"] == pytest.approx(90.0)
+    assert summary["base"]["losses"] == 2.0 and summary["orient"]["losses"] == 1.0
+    for name in ("sessions.parquet", "summary.json", "table.md", "report.md", "compare.md",
+                 "coverage_small.png", "coverage_gains_small.png"):
+        assert (out / name).stat().st_size > 0, name
+    text = (out / "report.md").read_text()
+    assert "| Base version (explore_lite) | 2.0 | 0.00 of 1 |" in text
+    assert "| Orientation coef | 1.0 | 1.00 of 1 | 90 |" in text

@@ -149,7 +149,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise VslamError(f"output {out} exists and is not a folder")
     res = run_sweep(jobs, out, workers=args.jobs, backend=args.backend, address=args.address,
-                    retries=args.retries, progress=not args.quiet)
+                    retries=args.retries, progress=not args.quiet, suite=args.suite)
     for r in res.results:
         if r.status == "failed":
             print(f"failed: {r.name} after {r.attempts} attempt(s): {r.error}", file=sys.stderr)

@@ -183,8 +183,11 @@ class Session:
                 losses = out.n_losses
                 if bar is not None and tick % 10 == 9:
                     bar.update(1.0)
-                # done: no frontier left once the look-around is over and a map exists
-                if grid is not None and agent.finished and agent.mode == "follow" and not out.lost:
+                # done: once the look-around is over, no frontier is left (explore_lite), or
+                # none has been reachable for stall_timeout
+                t_s = t_ns / NS
+                if grid is not None and agent.mode == "follow" and not out.lost and (
+                        agent.finished or agent.stalled_for(t_s) >= cfg.explore.stall_timeout):
                     done = True
                     break
             ticks = tick + 1 if n_ticks and not interrupted else tick

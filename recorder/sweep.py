@@ -88,12 +88,44 @@ def make_jobs(scenes: Iterable[str], variants: Iterable[str], repeats: int, mode
             for s in scenes for v in variants for r in range(repeats)]
 
 
-def write_manifest(out_dir: Path, jobs: list[Job]) -> None:
-    """Write ``manifest.json`` atomically (same jobs → same bytes)."""
-    data = {"format": 1, "jobs": [dict(asdict(j), name=j.name, overrides=list(j.overrides)) for j in jobs]}
+def _settings(jobs: Iterable[Job]) -> list:
+    return sorted({json.dumps([j.duration, j.mode, list(j.overrides), j.depth_model]) for j in jobs})
+
+
+def write_manifest(out_dir: Path, jobs: list[Job], suite: str | None = None) -> list[Job]:
+    """Write ``manifest.json`` atomically (same jobs → same bytes), merged with the jobs of an
+    earlier compatible sweep in the same folder.
+
+    Returns:
+        Every job the folder's sweep holds (earlier ones first).
+
+    Raises:
+        SweepError: the folder holds a sweep of another suite or other settings.
+    """
+    path = out_dir / MANIFEST
+    all_jobs = list(jobs)
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+            old_jobs = [Job(scene=j["scene"], variant=j["variant"], mode=j["mode"], repeat=int(j["repeat"]),
+                            seed=int(j["seed"]), duration=float(j["duration"]), overrides=tuple(j["overrides"]),
+                            depth_model=j.get("depth_model")) for j in old["jobs"]]
+        except (ValueError, KeyError, TypeError) as err:
+            raise SweepError(f"{path} is not a sweep manifest: use another output folder") from err
+        if old.get("suite") != suite:
+            raise SweepError(f"{out_dir} holds a sweep of suite {old.get('suite')!r}, not {suite!r}: "
+                             "use another output folder")
+        if _settings(old_jobs) != _settings(jobs):
+            raise SweepError(f"{out_dir} holds a sweep with other settings (duration, mode, overrides or "
+                             f"depth model: {', '.join(_settings(old_jobs))}): use another output folder")
+        names = {j.name for j in jobs}
+        all_jobs = [j for j in old_jobs if j.name not in names] + list(jobs)
+    data = {"format": 1, "suite": suite,
+            "jobs": [dict(asdict(j), name=j.name, overrides=list(j.overrides)) for j in all_jobs]}
     tmp = out_dir / f".{MANIFEST}.tmp"
     tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
-    os.replace(tmp, out_dir / MANIFEST)
+    os.replace(tmp, path)
+    return all_jobs
 
 
 def is_complete(path: Path) -> bool:
@@ -150,7 +182,8 @@ def run_job(job: Job, out_dir: str, retries: int = 2, timeout_s: float | None = 
 
 def run_sweep(jobs: list[Job], out_dir: str | Path, *, workers: int = 1, backend: str = "local",
               address: str | None = None, retries: int = 2, timeout_s: float | None = None,
-              progress: bool = True, on_result: Callable[[JobResult], None] | None = None) -> SweepResult:
+              progress: bool = True, on_result: Callable[[JobResult], None] | None = None,
+              suite: str | None = None) -> SweepResult:
     """Run every job of a sweep; return how each ended.
 
     Raises:
@@ -158,7 +191,7 @@ def run_sweep(jobs: list[Job], out_dir: str | Path, *, workers: int = 1, backend
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    write_manifest(out, jobs)
+    write_manifest(out, jobs, suite)
     from tqdm import tqdm
     bar = tqdm(total=len(jobs), unit="job", desc="sweep", disable=None if progress else True)
     result = SweepResult()

@@ -71,3 +71,44 @@ def test_the_ray_backend_runs_the_same_jobs(tmp_path):
     run_sweep(jobs, local, workers=1, progress=False)
     for j in jobs:  # the same job function gives the same bytes on either backend
         assert (tmp_path / j.name).read_bytes() == (local / j.name).read_bytes()
+
+
+def test_an_output_folder_of_an_incompatible_sweep_is_refused(tmp_path):
+    from recorder.sweep import SweepError, write_manifest
+    jobs = make_jobs(SCENES, ["orient"], 1, duration=2)
+    write_manifest(tmp_path, jobs, "bench31")
+    with pytest.raises(SweepError, match="other settings"):
+        write_manifest(tmp_path, make_jobs(SCENES, ["orient"], 1, duration=3), "bench31")
+    with pytest.raises(SweepError, match="other settings"):
+        write_manifest(tmp_path, make_jobs(SCENES, ["orient"], 1, duration=2, overrides=["camera.width=320"]),
+                       "bench31")
+    with pytest.raises(SweepError, match="suite 'bench31'"):
+        write_manifest(tmp_path, jobs, "train")
+    # the same settings extend the sweep: more variants join the manifest
+    merged = write_manifest(tmp_path, make_jobs(SCENES, ["base"], 1, duration=2), "bench31")
+    assert len(merged) == 4
+
+
+def test_a_job_killed_mid_run_is_redone_and_finished_logs_are_untouched(tmp_path):
+    import os
+    import signal
+    import time
+    jobs = make_jobs(SCENES, ["orient"], 1, duration=2)
+    run_sweep(jobs[:1], tmp_path, progress=False)
+    done_log = tmp_path / jobs[0].name
+    before = (done_log.stat().st_mtime_ns, done_log.read_bytes())
+    # a sweep killed while its second job is recording
+    proc = subprocess.Popen([sys.executable, "-m", "recorder.cli", "sweep", "--scenes", ",".join(SCENES),
+                             "--variants", "orient", "--duration", "2", "-q", "-o", str(tmp_path)],
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    partial = tmp_path / f".{jobs[1].name}.partial"
+    t0 = time.monotonic()
+    while not partial.exists() and time.monotonic() - t0 < 60:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (tmp_path / jobs[1].name).exists()
+    res = run_sweep(jobs, tmp_path, progress=False)
+    assert [r.status for r in res.results] == ["skipped", "done"]
+    assert (done_log.stat().st_mtime_ns, done_log.read_bytes()) == before
+    assert is_complete(tmp_path / jobs[1].name)

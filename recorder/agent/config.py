@@ -19,6 +19,8 @@ class ExploreConfig:
     min_frontier_size: float = param(0.75, "frontiers shorter than this (m) are ignored",
                                      range=(0.0, None))
     planner_frequency: float = param(1.0, "frontier re-evaluation rate (Hz)", range=(0.01, 100.0))
+    stall_timeout: float = param(10.0, "exploration ends when no frontier has been reachable this long (s)",
+                                 range=(0.1, None))
     progress_timeout: float = param(30.0, "blacklist a goal after this long without progress (s)",
                                     range=(0.1, None))
     use_path_cost: bool = param(False, "orient: cost uses planned path length, not straight distance")

@@ -62,6 +62,7 @@ class Explorer:
         self.map: OccupancyGrid | None = None
         self.blacklist: list[tuple[float, float]] = []
         self.finished = False
+        self.stalled_since: float | None = None
         self._raw: OccupancyGrid | None = None
         self._pmap: PlanningMap | None = None
         self._last_action = Action.STAY
@@ -142,10 +143,6 @@ class Explorer:
         self.frontiers = scored
         ranked = sorted((s for s in scored if s.cost is not None and s.cost < math.inf),
                         key=lambda s: s.cost)  # stable: ties keep the search order
-        # explore_lite blacklists unreachable goals: a frontier without a path is one
-        for s in scored:
-            if s.cost == math.inf:
-                self.blacklist.append(s.frontier.centroid)
         self.finished = not found
         for s in ranked:
             goal = s.frontier.centroid
@@ -156,8 +153,10 @@ class Explorer:
                     return
                 continue
             self.blacklist.append(goal)  # explore_lite: unreachable goals are blacklisted
-        # every frontier left is blacklisted or unreachable: exploration is over
-        self.finished = True
+        # no frontier can be reached now; it may be transient (a fresh map, the robot
+        # inside an inflated margin), so the caller decides from how long it lasts
+        if self.stalled_since is None:
+            self.stalled_since = t
         self.goal, self.path, self.plan = None, [], Plan.none("nothing to explore")
 
     def _score(self, found: list[Frontier], pose) -> list[ScoredFrontier]:
@@ -204,6 +203,11 @@ class Explorer:
         self.goal, self.path, self.plan = None, [], plan
         self._next_eval = -math.inf
 
+    def stalled_for(self, t: float) -> float:
+        """Seconds since frontier evaluation last found nothing reachable (0 if it did)."""
+        return 0.0 if self.stalled_since is None else t - self.stalled_since
+
     def _accept(self, plan: Plan, t: float) -> None:
+        self.stalled_since = None
         self.plan, self.path = plan, plan.points
         self._next_plan = t + 1.0 / self.pcfg.frequency

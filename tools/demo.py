@@ -4,7 +4,8 @@ Usage: python tools/demo.py [-o out/demo] [--duration 180] [--variant orient]
 
 Writes into the output folder: session.mcap (the log), maps.png (the SLAM map,
 aligned by the known start pose, beside the ground truth), coverage.png (relative
-coverage over time) and summary.txt; prints where they are.
+coverage over time), summary.txt, and report/ (``vslam-replay eval`` of the log:
+report.md, Table 1, coverage figures, sessions.parquet); prints where they are.
 """
 
 from __future__ import annotations
@@ -46,7 +47,11 @@ def main() -> int:
                  f"{cp}: {a:.1f}, {100 * r:.0f}" for cp, (a, r) in m.checkpoints().items() if cp <= m.duration_s + 1)]
     (out / "summary.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
-    for name in ("session.mcap", "maps.png", "coverage.png", "summary.txt"):
+    from replay.cli import main as replay_main
+    rc = replay_main(["eval", str(log), "-o", str(out / "report"), "--force"])
+    if rc != 0:
+        return rc
+    for name in ("session.mcap", "maps.png", "coverage.png", "summary.txt", "report/report.md"):
         print(f"wrote {out / name}")
     return 0
 

@@ -1,0 +1,201 @@
+"""The paper's experiment: the RGB-D ablation, the monocular runs, evaluation, docs/results.md.
+
+Usage:
+    python tools/paper_experiment.py [--scenes 01,05,...|all] [--variants base,bump,expand,orient]
+        [--repeats 1] [--duration 240] [-j 2] [-o runs/paper]
+        [--mono-ckpt out/depth/finetuned.pt --mono-scenes 03,08,13,18,23,28]
+        [--depth-results out/depth/results.json] [--docs docs]
+
+1. ``vslam-record sweep`` of bench31 × variants × repeats in RGB-D mode (resumable).
+2. With --mono-ckpt: the ``orient`` variant in monocular mode (SLAM on the network's depth)
+   on the held-out scenes, beside the same scenes in RGB-D.
+3. ``vslam-replay eval`` over both.
+4. ``docs/results.md`` and its small PNGs, every number computed from the report files
+   (the paper's own figures are quoted from its Table 1 and text).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from replay.metrics.report import PAPER_NAMES, PAPER_TABLE  # noqa: E402
+
+# the paper's relative coverage at 240 s (section "Results with RGB-D input"): base → orient
+PAPER_COVERAGE_240 = {"small": {"base": 0.94, "bump": 0.97}, "large": {"base": 0.78, "bump": 0.80,
+                                                                       "expand": 0.84, "orient": 0.84}}
+
+
+def _run(argv: list[str]) -> None:
+    print("$", " ".join(argv), flush=True)
+    rc = subprocess.run(argv).returncode
+    if rc not in (0, 1):  # 1: some sweep jobs failed (reported), the rest is usable
+        raise SystemExit(f"command failed with exit code {rc}")
+
+
+def _scene_ids(spec: str) -> str:
+    if spec == "all":
+        return ",".join(f"{i:02d}" for i in range(1, 32))
+    return spec
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", default="all", help="bench31 members (01,05,...) or all")
+    ap.add_argument("--variants", default="base,bump,expand,orient")
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--duration", type=float, default=240.0)
+    ap.add_argument("-j", "--jobs", type=int, default=2)
+    ap.add_argument("-o", "--output", default="runs/paper")
+    ap.add_argument("--mono-ckpt", default=None, help="fine-tuned depth network for the monocular runs")
+    ap.add_argument("--mono-scenes", default="03,08,13,18,23,28", help="held-out bench31 members")
+    ap.add_argument("--depth-results", default="out/depth/results.json",
+                    help="tools/depth_protocol.py results to quote (depth metrics)")
+    ap.add_argument("--docs", default="docs")
+    ap.add_argument("--skip-runs", action="store_true", help="only evaluate and write the report")
+    args = ap.parse_args()
+    out = Path(args.output)
+    bin_dir = Path(sys.executable).parent
+    record, replay = str(bin_dir / "vslam-record"), str(bin_dir / "vslam-replay")
+    common = ["--duration", repr(args.duration), "-j", str(args.jobs), "-q"]
+    if not args.skip_runs:
+        _run([record, "sweep", "--suite", "bench31", "--scenes", _scene_ids(args.scenes), "--variants",
+              args.variants, "--repeats", str(args.repeats), "-o", str(out / "rgbd"), *common])
+        if args.mono_ckpt:
+            _run([record, "sweep", "--suite", "bench31", "--scenes", args.mono_scenes, "--variants", "orient",
+                  "--repeats", str(args.repeats), "--mode", "mono", "--depth-model", args.mono_ckpt,
+                  "-o", str(out / "mono"), *common])
+            _run([record, "sweep", "--suite", "bench31", "--scenes", args.mono_scenes, "--variants", "orient",
+                  "--repeats", str(args.repeats), "-o", str(out / "rgbd"), *common])
+    logs = [str(out / "rgbd")] + ([str(out / "mono")] if (out / "mono").is_dir() else [])
+    _run([replay, "eval", *logs, "-o", str(out / "report"), "--force", "-j", str(args.jobs)])
+    write_results(out / "report", Path(args.docs), args, Path(args.depth_results))
+    return 0
+
+
+def _pct(v) -> str:
+    return "–" if v is None else f"{100 * v:.1f} %"
+
+
+def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
+    """docs/results.md from the report's files; figures copied to docs/results/."""
+    import pyarrow.parquet as pq
+
+    summary = json.loads((report / "summary.json").read_text())
+    rows = pq.read_table(report / "sessions.parquet").to_pylist()
+    figs = docs / "results"
+    figs.mkdir(parents=True, exist_ok=True)
+    for name in ("coverage_small.png", "coverage_large.png", "coverage_gains_small.png", "coverage_gains_large.png"):
+        if (report / name).exists():
+            shutil.copy(report / name, figs / name)
+    rgbd = {k: v for k, v in summary.items() if "/" not in k and "[" not in k}
+    mono = {k: v for k, v in summary.items() if k.endswith("/mono")}
+    scenes = sorted({r["scene"] for r in rows if r["mode"] == "rgbd"})
+    n_small = len({r["scene"] for r in rows if r["mode"] == "rgbd" and r["size"] == "small"})
+    durations = sorted({round(r["duration_s"]) for r in rows})
+    repeats = max((e["n_repeats"] for e in rgbd.values()), default=0)
+    L = ["# Results", "",
+         "Generated by `tools/paper_experiment.py` from `vslam-replay eval` output; no number here is typed",
+         "by hand except the paper's, which are quoted from its Table 1 and text.", "",
+         "## Scale", "",
+         f"RGB-D ablation: {len(scenes)} bench31 scenes ({n_small} small, {len(scenes) - n_small} large) × "
+         f"{len(rgbd)} variants × {repeats} repeat(s), sessions of up to {args.duration:.0f} s "
+         f"(a session ends early when nothing is left to explore), 160×120 camera. The paper: 31 scenes × 4 "
+         "variants × 5 repeats, 240 s. Command:", "",
+         f"    python tools/paper_experiment.py --scenes {args.scenes} --repeats {args.repeats} "
+         f"--duration {args.duration:g} -j {args.jobs}" + (f" --mono-ckpt {args.mono_ckpt}" if args.mono_ckpt else ""),
+         "", "## Table 1: ours beside the paper's", "",
+         "| Variant | Tracking losses (ours) | (paper) | Finished scenes (ours) | (paper) | "
+         "Avg. finish time, s (ours) | (paper) |", "|---|---:|---:|---:|---:|---:|---:|"]
+    for v, e in rgbd.items():
+        p = PAPER_TABLE.get(v, ("–", "–", "–"))
+        L.append(f"| {PAPER_NAMES.get(v, v)} | {e['losses']:.1f} | {p[0]} | {e['finished']:.2f} of {e['n_scenes']} | "
+                 f"{p[1]} of 31 | {e['finish_time_s']:.0f} | {p[2]} |")
+    L += ["", "Our losses and finished scenes are totals over our scene set, so compare their direction "
+          "across variants with the paper's rather than their size.", "",
+          "## Relative coverage at 240 s", "",
+          "| Variant | small (ours) | small (paper) | large (ours) | large (paper) | map IoU (ours) |",
+          "|---|---:|---:|---:|---:|---:|"]
+    for v, e in rgbd.items():
+        ps = PAPER_COVERAGE_240["small"].get(v)
+        pl = PAPER_COVERAGE_240["large"].get(v)
+        L.append(f"| {PAPER_NAMES.get(v, v)} | {_pct(e['coverage_rel_small']['240'])} | {_pct(ps)} | "
+                 f"{_pct(e['coverage_rel_large']['240'])} | {_pct(pl)} | "
+                 f"{'–' if e['map_iou'] is None else format(e['map_iou'], '.3f')} |")
+    L += ["", "The paper gives small-scene coverage at 240 s only for the base version and with the bump "
+          "detector (the later enhancements did not change it), and large-scene coverage for all four.", "",
+          "![relative coverage, small scenes](results/coverage_small.png)",
+          "![relative coverage, large scenes](results/coverage_large.png)", "",
+          "The paper's Fig. 5 and 6 layout (absolute coverage, gain over base, relative coverage, gain):", "",
+          "![gains, small scenes](results/coverage_gains_small.png)",
+          "![gains, large scenes](results/coverage_gains_large.png)", "",
+          "## Which effects reproduce", ""]
+    L += _effects(rgbd)
+    L += ["", "## Monocular mode", ""]
+    if mono:
+        for k, e in mono.items():
+            v = k.split("/")[0]
+            ref_rows = [r for r in rows if r["mode"] == "rgbd" and r["variant"] == v and
+                        r["scene"] in {x["scene"] for x in rows if x["mode"] == "mono"}]
+            mono_rows = [r for r in rows if r["mode"] == "mono" and r["variant"] == v]
+            import numpy as np
+            c_mono = float(np.mean([r["coverage_rel_240"] for r in mono_rows]))
+            c_rgbd = float(np.mean([r["coverage_rel_240"] for r in ref_rows])) if ref_rows else None
+            a_mono = float(np.mean([r["coverage_aligned"] for r in mono_rows if r["coverage_aligned"] is not None]))
+            a_rgbd = (float(np.mean([r["coverage_aligned"] for r in ref_rows if r["coverage_aligned"] is not None]))
+                      if ref_rows else None)
+            L += [f"Variant {v} on {e['n_scenes']} held-out scenes, SLAM on the fine-tuned network's depth:", "",
+                  "| | monocular | RGB-D, same scenes |", "|---|---:|---:|",
+                  f"| relative coverage at 240 s | {_pct(c_mono)} | {_pct(c_rgbd)} |",
+                  f"| aligned coverage (cells that agree with the ground truth) | {_pct(a_mono)} | {_pct(a_rgbd)} |",
+                  f"| tracking losses (total) | {e['losses']:.1f} | "
+                  f"{sum(r['losses'] for r in ref_rows) / max(1, len({r['seed'] for r in ref_rows})):.1f} |", ""]
+    else:
+        L.append("Not run in this report (no --mono-ckpt).")
+    if depth_results.exists():
+        d = json.loads(depth_results.read_text())
+        L += ["", "Depth network (tools/depth_protocol.py), on the held-out scenes' pairs:", "",
+              "| network | AbsRel | RMSE (m) | δ<1.25 | δ<1.25² | δ<1.25³ |", "|---|---:|---:|---:|---:|---:|"]
+        for name in ("pretrained", "finetuned"):
+            m = d.get(name, {}).get("heldout")
+            if m:
+                L.append(f"| {name} | {m['abs_rel']:.3f} | {m['rmse']:.3f} | {m['delta1']:.3f} | "
+                         f"{m['delta2']:.3f} | {m['delta3']:.3f} |")
+    L += ["", "## Sessions", "", f"All {len(rows)} sessions, one row each, are in `sessions.parquet` of the "
+          "report folder; per-session map images are in its `maps/`.", ""]
+    (docs / "results.md").write_text("\n".join(x for x in L if x is not None) + "\n")
+    print(f"wrote {docs / 'results.md'}")
+
+
+def _effects(rgbd: dict) -> list[str]:
+    """Sentences on whether each of the paper's effects shows in our numbers (computed, not typed)."""
+    out = []
+    if "base" not in rgbd:
+        return ["The base variant was not run; no effect can be judged."]
+    b = rgbd["base"]
+    for v in ("bump", "expand", "orient"):
+        if v not in rgbd:
+            continue
+        e = rgbd[v]
+        p0, p = PAPER_TABLE["base"], PAPER_TABLE[v]
+        checks = [("tracking losses", e["losses"] - b["losses"], p[0] - p0[0], False),
+                  ("finished scenes", e["finished"] - b["finished"], p[1] - p0[1], True),
+                  ("average finish time", e["finish_time_s"] - b["finish_time_s"], p[2] - p0[2], False)]
+        parts = []
+        for name, ours, paper, _ in checks:
+            same = (ours == 0 and paper == 0) or (ours * paper > 0)
+            parts.append(f"{name} {'+' if ours >= 0 else ''}{ours:.2f} (paper {'+' if paper >= 0 else ''}"
+                         f"{paper:.2f}: {'same direction' if same else 'not reproduced'})")
+        out.append(f"- {PAPER_NAMES[v]} against the base version: " + "; ".join(parts) + ".")
+    return out
+
+
+if __name__ == "__main__":
+    sys.exit(main())

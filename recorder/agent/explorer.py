@@ -119,7 +119,13 @@ class Explorer:
         if self.cfg.bump and self.bump.marks:
             g = stamp_occupied(g, self.bump.marks)
         self.map = expand(g) if self.cfg.expand else g
-        self._pmap = PlanningMap(self.map, self.pcfg.robot_radius, self.pcfg.unknown_cost)
+        self._pmap = PlanningMap(self.map, self._inflation(), self.pcfg.unknown_cost)
+
+    def _inflation(self) -> float:
+        """Planning clearance from obstacles: the robot's radius, less what ``expand`` already
+        grew them by (one cell of the pooled map), so the two do not add up and close doorways."""
+        grown = self.map.resolution if self.cfg.expand else 0.0
+        return max(0.0, self.pcfg.robot_radius - grown)
 
     def _blacklisted(self, xy: tuple[float, float]) -> bool:
         r = self.cfg.blacklist_radius
@@ -130,7 +136,7 @@ class Explorer:
         if not plan.ok and plan.reason == "start in obstacle":
             # SLAM put an obstacle under the robot; the footprint cannot be occupied.
             cleared = clear_disk(self.map, pose[0], pose[1], self.pcfg.robot_radius)
-            self._pmap = PlanningMap(cleared, self.pcfg.robot_radius, self.pcfg.unknown_cost)
+            self._pmap = PlanningMap(cleared, self._inflation(), self.pcfg.unknown_cost)
             plan = self.planner.plan(self._pmap, pose[:2], goal)
         return plan
 
@@ -172,7 +178,7 @@ class Explorer:
         for i in order:
             if lb[i] >= best:
                 break
-            plan = self.planner.plan_many(self._pmap, pose[:2], [found[i].centroid])[0]
+            plan = self._plan_to(pose, found[i].centroid)  # with the footprint fallback of goal planning
             costs[i] = frontier_cost(found[i], pose, cfg, plan.points, plan.length) if plan.ok else math.inf
             best = min(best, costs[i])
         return [ScoredFrontier(f, c) for f, c in zip(found, costs)]

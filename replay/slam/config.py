@@ -45,6 +45,9 @@ class SlamConfig:
     odom_planar: bool = param(True, "project every estimate to SE(2) (x, y, yaw): the robot drives on a floor",
                               key="Odom/Holonomic2D")
     # -- tracking loss ----------------------------------------------------------------------------
+    odom_loss_merge: float = param(1.0, "a loss within this many seconds of a relocalisation continues "
+                                   "the same loss event (is not counted again)", key="Odom/LossMerge",
+                                   range=(0.0, 60.0))
     odom_min_fitness: float = param(0.25, "odometry with lower fitness (inlier fraction) is a failure",
                                     key="Odom/MinFitness", range=(0.0, 1.0))
     odom_max_rmse: float = param(0.05, "odometry with a larger inlier RMSE is a failure",

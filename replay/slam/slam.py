@@ -139,6 +139,7 @@ class Slam:
         self._t_ns = self._prev_t_ns = 0
         self._lost_since_ns = 0
         self.n_losses = 0
+        self._relocalised_ns: int | None = None
         self.n_loop_closures = 0
         self._next_grid_ns: int | None = None
         self._loop_checked = 0
@@ -221,6 +222,12 @@ class Slam:
                 fitness, rmse = reg.fitness, reg.inlier_rmse
                 self._state = Tracking.RELOCALISED
                 self._lost_frames = 0
+                self._relocalised_ns = self._t_ns
+                # track on from this very view: the keyframe it matched may be far off, and
+                # tracking against it again would flap between lost and relocalised
+                self._add_keyframe(t_ns, cur, rgb, depth, self._pose.copy(),
+                                   Edge(self._ref, -1, reg.T, *_LOOP_SIGMA, False))
+                is_kf = True
             elif depth_ok and 0 < self.cfg.odom_reset_countdown <= self._lost_frames:
                 self._reset(t_ns, cur, rgb, depth)
                 fitness, is_kf = 1.0, True
@@ -299,8 +306,12 @@ class Slam:
 
     def _enter_lost(self) -> None:
         if self._state != Tracking.LOST:
-            self.n_losses += 1
-            self._lost_since_ns = self._t_ns
+            # a loss right after a relocalisation is the same loss event going on
+            relapse = (self._relocalised_ns is not None and
+                       self._t_ns - self._relocalised_ns <= self.cfg.odom_loss_merge * 1e9)
+            if not relapse:
+                self.n_losses += 1
+                self._lost_since_ns = self._t_ns
         self._state = Tracking.LOST
         self._lost_frames = 0
         self._velocity = np.eye(4)

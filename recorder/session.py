@@ -136,8 +136,9 @@ class Session:
         try:
             start = jittered_start(world, self.spec, cfg, self.seed)
             world.set_pose(*start)
-            slam = Slam(cfg.slam, world.camera, mount_height=cfg.camera.mount_height,
-                        depth_source=self.depth_source)
+            # in mono mode the session runs the network itself, so that the predicted depth
+            # SLAM consumes is the depth that is logged (and replays bit for bit)
+            slam = Slam(cfg.slam, world.camera, mount_height=cfg.camera.mount_height)
             agent = Explorer(cfg.explore, cfg.planner, cfg.follower,
                              turn_rate=math.radians(cfg.robot.turn_speed_deg))
             logged = {"frontiers": None, "plan": None}
@@ -163,15 +164,18 @@ class Session:
                 t0 = time.perf_counter()
                 rgb, depth = world.render()
                 depth = self._as_logged_depth(depth)
+                predicted = None
+                if self.depth_source is not None:
+                    predicted = np.ascontiguousarray(self.depth_source(rgb), dtype=np.float32)
                 t1 = time.perf_counter()
-                out = slam.step(rgb, depth, t_ns)
+                out = slam.step(rgb, depth if predicted is None else predicted, t_ns)
                 t2 = time.perf_counter()
                 if out.grid is not None:
                     grid = out.grid
                 action = agent.step(grid, out.pose2d, not out.lost, t_ns / NS)
                 t3 = time.perf_counter()
                 if writer is not None:
-                    self._log_tick(writer, t_ns, rgb, depth, out, action, agent, logged, world)
+                    self._log_tick(writer, t_ns, rgb, depth, predicted, out, action, agent, logged, world)
                 t4 = time.perf_counter()
                 world.step(action)
                 t5 = time.perf_counter()
@@ -260,7 +264,8 @@ class Session:
         self._guard(writer.write, "/ground_truth/map", self.gt, 0, frame_id="world")
         return writer
 
-    def _log_tick(self, writer, t_ns, rgb, depth, out, action, agent, logged: dict, world: World) -> None:
+    def _log_tick(self, writer, t_ns, rgb, depth, predicted, out, action, agent, logged: dict,
+                  world: World) -> None:
         from replay.log.messages import Marker, Path as PathMsg, Pose
         from replay.slam.messages import slam_messages
         cfg = self.cfg
@@ -268,6 +273,8 @@ class Session:
         try:
             w("/camera/color/image_raw", rgb, t_ns)
             w("/camera/depth/image_raw", depth, t_ns)
+            if predicted is not None:
+                w("/camera/depth/predicted", predicted, t_ns)
             w("/camera/color/camera_info", world.camera, t_ns)
             w("/cmd_vel", _twist_of(action, cfg), t_ns)
             for topic, value in slam_messages(out):

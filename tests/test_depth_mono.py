@@ -61,3 +61,25 @@ def test_monocular_replay_runs_slam_on_predicted_depth_end_to_end(setup):
         outs = [slam.step(m.value, None, m.log_time_ns) for m in r.messages("/camera/color/image_raw")]
     assert len(outs) == 10 and calls == [(60, 80, 3)] * 10
     assert all(np.isfinite(o.pose).all() for o in outs)
+
+
+def test_a_monocular_session_logs_the_predicted_depth_and_replays_bit_for_bit(setup, tmp_path):
+    from recorder.config import make_config
+    from recorder.session import Session
+    from replay.slam.replay import replay_slam
+
+    _, ckpt = setup
+    cfg = make_config("orient", ["recorder.duration=2", "recorder.mode=mono"])
+    path = tmp_path / "mono.mcap"
+    Session("bench31/03", cfg, depth_source=load_depth_source(ckpt, device="cpu")).run(path)
+    with LogReader(path) as r:
+        assert r.topics["/camera/depth/predicted"].count == r.topics["/camera/depth/image_raw"].count == 20
+        pred = r.first("/camera/depth/predicted")
+        sensor = r.first("/camera/depth/image_raw")
+    assert pred.dtype == np.float32 and pred.tobytes() != sensor.tobytes()
+    # replay feeds SLAM the recorded prediction: no network needed, outputs identical
+    res = replay_slam(path, None, check=True)
+    assert res.divergence is None and res.compared >= 40
+    # on the sensor depth instead, the same frames give another trajectory
+    res = replay_slam(path, None, check=True, sensor_depth=True)
+    assert res.divergence is not None

@@ -75,6 +75,8 @@ CAMERA_FRAME = "camera_color_optical_frame"
 TOPICS: dict[str, TopicSpec] = {
     "/camera/color/image_raw": TopicSpec(IMAGE, CAMERA_FRAME),
     "/camera/depth/image_raw": TopicSpec(IMAGE, CAMERA_FRAME),
+    # monocular mode: the depth network's prediction from the RGB image, as SLAM consumed it
+    "/camera/depth/predicted": TopicSpec(IMAGE, CAMERA_FRAME),
     "/camera/color/camera_info": TopicSpec(CAMERA_INFO, CAMERA_FRAME),
     "/tf": TopicSpec(TF),
     "/tf_static": TopicSpec(TF, latched=True),

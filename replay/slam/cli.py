@@ -16,8 +16,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="derived log (one LOG) or folder (several); not needed with --check")
     p.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
                    help="SLAM parameter override, RTAB-Map names (Grid/CellSize=0.1)")
-    p.add_argument("--depth", default="sensor", metavar="sensor|net:CKPT",
-                   help="depth source: the recorded depth, or a depth network checkpoint")
+    p.add_argument("--depth", default="recorded", metavar="recorded|sensor|net:CKPT",
+                   help="depth SLAM consumes: as recorded (a monocular log's predicted depth, else the "
+                        "sensor's), the sensor depth, or a depth network's prediction")
     p.add_argument("--check", action="store_true",
                    help="replay with the recorded parameters and verify /slam/* is bit-identical")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
@@ -26,12 +27,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _depth(spec: str):
-    if spec == "sensor":
+    if spec in ("recorded", "sensor"):
         return None, "sensor"
     if spec.startswith("net:"):
         from replay.depth import load_depth_source
         return load_depth_source(spec[4:]), spec
-    raise VslamError(f"--depth must be 'sensor' or 'net:CKPT', got {spec!r}")
+    raise VslamError(f"--depth must be 'recorded', 'sensor' or 'net:CKPT', got {spec!r}")
 
 
 def _job(item: tuple[str, str | None, list[str], str, bool, bool, bool]):
@@ -42,11 +43,11 @@ def _job(item: tuple[str, str | None, list[str], str, bool, bool, bool]):
     depth_source, label = _depth(depth_spec)
     if out is None:
         return replay_slam(src, None, overrides=overrides, depth_source=depth_source, depth_label=label,
-                           check=check, progress=progress)
+                           check=check, progress=progress, sensor_depth=depth_spec == "sensor")
     try:
         with atomic_output(out, force) as tmp:
             res = replay_slam(src, tmp, overrides=overrides, depth_source=depth_source, depth_label=label,
-                              check=check, progress=progress)
+                              check=check, progress=progress, sensor_depth=depth_spec == "sensor")
             if check and res.divergence is not None:
                 raise VslamError(f"fidelity check failed for {src}: first divergence: {res.divergence}")
     except OSError as err:  # a full disk

@@ -28,6 +28,7 @@ from replay.slam.config import SlamConfig
 from replay.slam.messages import SLAM_TOPICS, slam_messages
 
 RGB, DEPTH = "/camera/color/image_raw", "/camera/depth/image_raw"
+PREDICTED = "/camera/depth/predicted"  # monocular sessions: the network depth SLAM consumed
 COPIED = ("/tf_static", "/ground_truth/map", "/ground_truth/pose", "/camera/color/camera_info")
 COPIED_METADATA = ("session", "scene", "seeds", "ground_truth", "versions")
 
@@ -144,7 +145,7 @@ def _mount_height(static: list, tree: dict[str, Any]) -> float:
 
 def replay_slam(source: str | Path, output: str | Path | None, *, overrides: list[str] = (),
                 depth_source: Callable[[np.ndarray], np.ndarray] | None = None, depth_label: str = "sensor",
-                check: bool = False, progress: bool = False) -> ReplayResult:
+                check: bool = False, progress: bool = False, sensor_depth: bool = False) -> ReplayResult:
     """Re-run SLAM on a log's recorded sensor stream.
 
     Args:
@@ -152,6 +153,7 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
         output: the derived log to write (its final name; the caller makes it atomic), or None.
         overrides: SLAM parameter overrides.
         depth_source: RGB → depth callable replacing the recorded depth (monocular mode).
+        sensor_depth: use the sensor depth even where the log recorded predicted depth.
         depth_label: how the depth source is named in the derived log's metadata.
         check: compare every ``/slam/*`` message with the recorded one and stop at the first
             divergence.
@@ -195,7 +197,13 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
                 "slam_parameters": dict_to_toml({"slam": to_dict(slam_cfg)})})
         result = ReplayResult(source=source, output=str(output) if output is not None else None,
                               frames=0, losses=0, keyframes=0, loop_closures=0)
-        topics = [RGB, DEPTH] + [t for t in COPIED if t in log.topics]
+        # a monocular log replays on the predicted depth it recorded, unless another source is asked for
+        use_predicted = depth_source is None and depth_label == "sensor" and PREDICTED in log.topics \
+            and not sensor_depth
+        depth_topic = PREDICTED if use_predicted else DEPTH
+        if use_predicted and writer is not None:
+            writer.add_metadata("replay_depth", {"topic": PREDICTED})
+        topics = [RGB, depth_topic] + [t for t in COPIED if t in log.topics]
         if check:
             topics += [t for t in SLAM_TOPICS if t in log.topics]
         store = T.typestore()
@@ -205,7 +213,7 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
             bar = tqdm(total=n_frames, unit="frame", desc=Path(source).name, disable=None, leave=False)
         try:
             for msg in _grouped(log.messages(topics, decode="raw")):
-                if not _process(msg, slam, writer, store, depth_source, check, result):
+                if not _process(msg, slam, writer, store, depth_topic, check, result):
                     break
                 if bar is not None:
                     bar.update(1)
@@ -230,14 +238,14 @@ def _grouped(messages):
         yield group
 
 
-def _process(group, slam, writer, store, depth_source, check: bool, result: ReplayResult) -> bool:
+def _process(group, slam, writer, store, depth_topic: str, check: bool, result: ReplayResult) -> bool:
     t_ns = group[0].log_time_ns
     by_topic: dict[str, Any] = {}
     recorded: dict[str, Any] = {}
     for m in group:
         if m.topic in SLAM_TOPICS:
             recorded[m.topic] = m
-        elif m.topic in (RGB, DEPTH):
+        elif m.topic in (RGB, depth_topic):
             by_topic[m.topic] = from_ros(store.deserialize_cdr(m.value, m.msgtype), m.msgtype)
         elif writer is not None:
             if m.topic not in writer.message_counts:
@@ -246,7 +254,7 @@ def _process(group, slam, writer, store, depth_source, check: bool, result: Repl
     if RGB not in by_topic:
         return True
     rgb = by_topic[RGB]
-    depth = by_topic.get(DEPTH)
+    depth = by_topic.get(depth_topic)
     out = slam.step(rgb, depth, t_ns)
     result.frames += 1
     result.losses, result.keyframes, result.loop_closures = out.n_losses, out.n_keyframes, out.n_loop_closures

@@ -4,7 +4,8 @@ Definitions (DESIGN.md "The method", paper section "Experimental setup"):
     losses         tracking-loss events of one run over the whole suite, averaged over repeats
     finished       scenes that reached 95 % relative coverage in one run, averaged over repeats
     finish_time_s  mean over sessions of the time to 95 %; an unfinished session counts
-                   with its full length (it did not finish within it)
+                   with the session length it was given (it did not finish within it), even
+                   if it stopped earlier because nothing reachable was left to explore
     coverage_rel_small / _large   mean relative coverage at each checkpoint, scenes under /
                    over 60 m²
 """
@@ -36,6 +37,7 @@ def session_row(m: SessionMetrics) -> dict:
     row = {"path": os.path.basename(m.path), "scene": m.scene, "variant": m.variant, "label": m.label,
            "mode": m.mode,
            "seed": m.seed, "area_m2": m.area_m2, "size": m.size, "duration_s": round(m.duration_s, 6),
+           "planned_s": m.planned_s if m.planned_s == m.planned_s else round(m.duration_s, 6),
            "gt_known_m2": round(m.gt_known_m2, 6), "finished": m.finished,
            "finish_time_s": m.finish_time_s, "losses": m.losses, "path_length_m": round(m.path_length_m, 6)}
     for cp, (a, r) in m.checkpoints().items():
@@ -68,7 +70,8 @@ def summarize(rows: list[dict]) -> dict:
         for r in g:
             by_seed[r["seed"]].append(r)
         runs = list(by_seed.values())
-        finish = [r["finish_time_s"] if r["finished"] else r["duration_s"] for r in g]
+        # an unfinished session did not finish within the length it was given
+        finish = [r["finish_time_s"] if r["finished"] else r.get("planned_s", r["duration_s"]) for r in g]
         entry = {
             "n_sessions": len(g), "n_scenes": len({r["scene"] for r in g}), "n_repeats": len(runs),
             "losses": float(np.mean([sum(r["losses"] for r in run) for run in runs])),
@@ -145,7 +148,7 @@ def report_markdown(summary: dict, rows: list[dict], figures: list[str], maps: l
              "## Table 1", "", table_markdown(summary), "",
              "Losses: tracking-loss events of one run over the whole scene set, averaged over repeats. "
              "Finished: scenes reaching 95 % relative coverage, averaged over repeats. Finish time: mean "
-             "time to 95 %, an unfinished session counting with its full length.", "",
+             "time to 95 %, an unfinished session counting with the session length it was given.", "",
              "## Coverage", ""]
     lines += [f"![{f}]({f})" for f in figures]
     lines += ["", "Relative coverage is the paper's: known SLAM-map cells over known ground-truth cells "

@@ -30,6 +30,7 @@ class SessionMetrics:
     size: str
     duration_s: float
     gt_known_m2: float
+    planned_s: float = math.nan       # the session length asked for (it may end earlier, done)
     times_s: list[float] = field(default_factory=list)
     coverage_abs_m2: list[float] = field(default_factory=list)
     coverage_rel: list[float] = field(default_factory=list)
@@ -94,6 +95,7 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
                            variant=variant, mode=sess.get("mode", "rgbd"), label=label,
                            seed=int(sess.get("seed", 0)), area_m2=area,
                            size="small" if area < 60 else "large", duration_s=log.duration_s,
+                           planned_s=float(sess.get("duration_s", "nan")),
                            gt_known_m2=gt_known, ground_truth=gt if keep_maps else None, T_world_map=T)
         last_map = None
         traj = []

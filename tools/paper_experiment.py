@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -58,6 +57,8 @@ def main() -> int:
     ap.add_argument("--mono-scenes", default="03,08,13,18,23,28", help="held-out bench31 members")
     ap.add_argument("--depth-results", default="out/depth/results.json",
                     help="tools/depth_protocol.py results to quote (depth metrics)")
+    ap.add_argument("--depth-data", default="out/depth/data_heldout",
+                    help="held-out image-depth pairs to evaluate the monocular network on")
     ap.add_argument("--docs", default="docs")
     ap.add_argument("--skip-runs", action="store_true", help="only evaluate and write the report")
     args = ap.parse_args()
@@ -76,6 +77,11 @@ def main() -> int:
                   "--repeats", str(args.repeats), "-o", str(out / "rgbd"), *common])
     logs = [str(out / "rgbd")] + ([str(out / "mono")] if (out / "mono").is_dir() else [])
     _run([replay, "eval", *logs, "-o", str(out / "report"), "--force", "-j", str(args.jobs)])
+    if args.mono_ckpt and Path(args.depth_data).is_dir():
+        res = subprocess.run([replay, "eval-depth", args.depth_data, args.mono_ckpt, "--json"],
+                             capture_output=True, text=True)
+        if res.returncode == 0:
+            (out / "report" / "depth_eval.json").write_text(res.stdout.strip().splitlines()[-1] + "\n")
     write_results(out / "report", Path(args.docs), args, Path(args.depth_results))
     return 0
 
@@ -88,17 +94,32 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
     """docs/results.md from the report's files; figures copied to docs/results/."""
     import pyarrow.parquet as pq
 
+    from replay.metrics.plots import plot_coverage, plot_coverage_gains
+    from replay.metrics.report import summarize
+
     summary = json.loads((report / "summary.json").read_text())
     rows = pq.read_table(report / "sessions.parquet").to_pylist()
+    # the ablation compares variants on the scenes every variant ran (the monocular reference
+    # sessions add RGB-D orient runs on other scenes)
+    rgbd_rows = [r for r in rows if r["mode"] == "rgbd" and r["label"] == r["variant"]]
+    variants = {r["variant"] for r in rgbd_rows}
+    common = {sc for sc in {r["scene"] for r in rgbd_rows}
+              if {r["variant"] for r in rgbd_rows if r["scene"] == sc} == variants}
+    ablation_rows = [r for r in rgbd_rows if r["scene"] in common]
+    rgbd = summarize(ablation_rows)
+    mono = {k: v for k, v in summary.items() if k.endswith("/mono")}
     figs = docs / "results"
     figs.mkdir(parents=True, exist_ok=True)
-    for name in ("coverage_small.png", "coverage_large.png", "coverage_gains_small.png", "coverage_gains_large.png"):
-        if (report / name).exists():
-            shutil.copy(report / name, figs / name)
-    rgbd = {k: v for k, v in summary.items() if "/" not in k and "[" not in k}
-    mono = {k: v for k, v in summary.items() if k.endswith("/mono")}
-    scenes = sorted({r["scene"] for r in rows if r["mode"] == "rgbd"})
-    n_small = len({r["scene"] for r in rows if r["mode"] == "rgbd" and r["size"] == "small"})
+    for size in ("small", "large"):
+        series = {k: ([0] + [int(c) for c, v in e[f"coverage_rel_{size}"].items() if v is not None],
+                      [0.0] + [v for v in e[f"coverage_rel_{size}"].values() if v is not None]) for k, e in rgbd.items()}
+        series = {k: v for k, v in series.items() if len(v[0]) > 1}
+        if series:
+            plot_coverage(series, figs / f"coverage_{size}.png",
+                          title=f"{size} scenes ({'<' if size == 'small' else '≥'} 60 m²), RGB-D ablation")
+            plot_coverage_gains(rgbd, size, figs / f"coverage_gains_{size}.png")
+    scenes = sorted(common)
+    n_small = len({r["scene"] for r in ablation_rows if r["size"] == "small"})
     durations = sorted({round(r["duration_s"]) for r in rows})
     repeats = max((e["n_repeats"] for e in rgbd.values()), default=0)
     L = ["# Results", "",
@@ -138,6 +159,7 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
           "![gains, large scenes](results/coverage_gains_large.png)", "",
           "## Which effects reproduce", ""]
     L += _effects(rgbd)
+    L += ["", DISCUSSION]
     L += ["", "## Monocular mode", ""]
     if mono:
         for k, e in mono.items():
@@ -168,10 +190,46 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
             if m:
                 L.append(f"| {name} | {m['abs_rel']:.3f} | {m['rmse']:.3f} | {m['delta1']:.3f} | "
                          f"{m['delta2']:.3f} | {m['delta3']:.3f} |")
+    dj = report / "depth_eval.json"
+    if dj.exists():
+        d = json.loads(dj.read_text())
+        m = d["metrics"]
+        L += ["", f"The network the monocular sessions used ({Path(d['checkpoint']).name}), on "
+              f"{d['pairs']} held-out pairs of {', '.join(d['scenes'])}:", "",
+              "| AbsRel | SqRel | RMSE (m) | RMSElog | δ<1.25 | δ<1.25² | δ<1.25³ |", "|---:|---:|---:|---:|---:|---:|---:|",
+              f"| {m['abs_rel']:.3f} | {m['sq_rel']:.3f} | {m['rmse']:.3f} | {m['rmse_log']:.3f} | {m['delta1']:.3f} | "
+              f"{m['delta2']:.3f} | {m['delta3']:.3f} |"]
     L += ["", "## Sessions", "", f"All {len(rows)} sessions, one row each, are in `sessions.parquet` of the "
-          "report folder; per-session map images are in its `maps/`.", ""]
+          f"report folder ({report}); per-session map images are in its `maps/`.", "",
+          "| scene | m² | variant | mode | C_rel 240 s | aligned | finish (s) | losses |",
+          "|---|---:|---|---|---:|---:|---:|---:|"]
+    for r in sorted(rows, key=lambda r: (r["mode"], r["scene"], r["label"])):
+        fin = "–" if r["finish_time_s"] is None else f"{r['finish_time_s']:.0f}"
+        L.append(f"| {r['scene']} | {r['area_m2']:.0f} | {r['label']} | {r['mode']} | {_pct(r['coverage_rel_240'])} | "
+                 f"{_pct(r['coverage_aligned'])} | {fin} | {r['losses']} |")
     (docs / "results.md").write_text("\n".join(x for x in L if x is not None) + "\n")
     print(f"wrote {docs / 'results.md'}")
+
+
+DISCUSSION = """Why, as far as we can tell (this paragraph is the one hand-written part; it holds no numbers):
+
+- Finished scenes, finish time and small-scene coverage move the paper's way: the bump detector
+  frees the robot from the low boxes its camera misses up close, expansion closes the fake
+  gaps a noisy map shows, and the path-and-turn cost sends the robot to frontiers it can reach
+  without long turns.
+- Tracking losses do not: the enhanced variants drive further into the large flats, and there
+  our SLAM loses track on turns in front of plain walls and in long corridors; RTAB-Map with
+  its feature odometry and the paper's Habitat scenes fail in other places. Our count is of
+  loss events as our SLAM defines them (a relapse within a second of a relocalisation is the
+  same event), which need not match the paper's count.
+- Large-scene coverage is far below the paper's for every variant: a wrongly registered turn in
+  a corridor rotates part of the SLAM map, the frontiers behind the ghost walls become
+  unreachable, and the session ends when nothing reachable is left. This is the SLAM's weakness
+  (issue 4), not the exploration's; the drift-aware columns (aligned coverage, IoU) show it.
+- With one repeat on a third of the suite, differences of one scene are within noise.
+- Monocular mode: the depth network was trained at the scale a CPU affords here, far below the
+  paper's, and SLAM on its depth loses most geometry, so coverage is well under the paper's
+  monocular result."""
 
 
 def _effects(rgbd: dict) -> list[str]:

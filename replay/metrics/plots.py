@@ -84,18 +84,19 @@ def plot_coverage_gains(summary: dict, size: str, path: Path, baseline: str = "b
               (axes[1, 0], f"coverage_rel_{size}", 100.0, "relative coverage (%)"))
     for ax, key, scale, ylabel in panels:
         gain_ax = axes[0, 1] if key.startswith("coverage_abs") else axes[1, 1]
-        for label, e in summary.items():
+        for n, (label, e) in enumerate(summary.items()):
+            color = f"C{n % 10}"  # one colour per label in every panel
             pts = [(int(k), v) for k, v in e[key].items() if v is not None]
             if not pts:
                 continue
             t = [0] + [p[0] for p in pts]
             c = [0.0] + [scale * p[1] for p in pts]
-            ax.plot(t, c, marker=".", label=label)
+            ax.plot(t, c, marker=".", label=label, color=color)
             if base is not None and label != baseline:
                 bpts = {int(k): v for k, v in base[key].items() if v is not None}
                 g = [(cp, scale * (v - bpts[cp])) for cp, v in pts if cp in bpts]
                 if g:
-                    gain_ax.plot([x[0] for x in g], [x[1] for x in g], marker=".", label=label)
+                    gain_ax.plot([x[0] for x in g], [x[1] for x in g], marker=".", label=label, color=color)
         ax.set_ylabel(ylabel)
         gain_ax.set_ylabel(("absolute gain (m²)" if key.startswith("coverage_abs") else "relative gain (points)")
                            + f" over {baseline}")

@@ -161,6 +161,8 @@ class Session:
                     interrupted = True
                     break
                 t_ns = tick * dt_ns
+                # wall-clock stage timings go to SessionResult.timings for benchmarks only,
+                # never into the log
                 t0 = time.perf_counter()
                 rgb, depth = world.render()
                 depth = self._as_logged_depth(depth)

@@ -137,6 +137,7 @@ def main(argv: list[str] | None = None) -> int:
                                       for s, v in read_info(p)["splits"].items() if v["pairs"]}
                                   for k, p in ds.items()}}
     info = read_info(ds["pretrain"])
+    minutes: dict[str, float] = {}
     if not pre.exists():
         stats = info["splits"]["train"]["stats"]["rgb"]
         r = train_depth(ds["pretrain"], pre, model_cfg=ModelConfig(height=h, width=w, width_mult=args.width_mult,
@@ -144,15 +145,18 @@ def main(argv: list[str] | None = None) -> int:
                         cfg=TrainConfig(epochs=args.pre_epochs, batch_size=args.batch_size, lr=args.pre_lr,
                                         loss=args.loss, threads=args.threads, device=args.device))
         print(r.describe())
+        minutes["pretrained"] = round(r.seconds / 60, 2)
     if not fine.exists():
         r = train_depth(ds["finetune"], fine, init=pre,
                         cfg=TrainConfig(epochs=args.fine_epochs, batch_size=args.batch_size, lr=args.fine_lr,
                                         loss=args.loss, threads=args.threads, device=args.device))
         print(r.describe())
+        minutes["finetuned"] = round(r.seconds / 60, 2)
     from replay.depth import load_checkpoint
     for name, ck in (("pretrained", pre), ("finetuned", fine)):
         c = load_checkpoint(ck)[1]
-        results[name] = {"train_minutes": round(c["train"]["seconds"] / 60, 2), "samples": c["train"]["samples"],
+        # training wall time is this tool's measurement (checkpoints hold no wall-clock value)
+        results[name] = {"train_minutes": minutes.get(name), "samples": c["train"]["samples"],
                          "epochs": c["train"]["epochs"], "device": c["train"]["device"],
                          "heldout": evaluate_depth(ds["heldout"], ck, device=args.device,
                                                    threads=args.threads)["metrics"]}

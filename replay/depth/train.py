@@ -172,7 +172,8 @@ def train_depth(data: str | os.PathLike[str], out: str | os.PathLike[str], *, in
             bar.close()
         model = model.to("cpu").to(memory_format=torch.contiguous_format)
         train_d = cfg.to_dict()
-        train_d.update({"device": device.type, "seconds": round(seconds, 3), "samples": samples,
+        # no wall-clock value in the checkpoint: the same data and seed give the same file
+        train_d.update({"device": device.type, "samples": samples,
                         "weights_sha256": weights_hash(model)})
         save_checkpoint(out, model, data=_data_provenance(data, info), train=train_d,
                         metrics={"train": {"loss": history["epoch_loss"][-1], "pairs": len(train_ds)},

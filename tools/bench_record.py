@@ -23,39 +23,10 @@ from pathlib import Path
 
 from recorder.config import make_config
 from recorder.session import Session
+from odom_timer import OdomTimer  # noqa: E402  (tools/ is on sys.path when run as a script)
 
 
-class _OdomTimer:
-    """Times the first odometry registration of each SLAM step (the tracking call)."""
-
-    def __init__(self):
-        import replay.slam.odometry as od
-        import replay.slam.slam as sl
-        self.total = 0.0
-        self._first = True
-        orig_register = od.Odometry.register
-        orig_step = sl.Slam.step
-        timer = self
-
-        def register(self_, *a, **k):
-            if not timer._first:
-                return orig_register(self_, *a, **k)
-            timer._first = False
-            t0 = time.perf_counter()
-            try:
-                return orig_register(self_, *a, **k)
-            finally:
-                timer.total += time.perf_counter() - t0
-
-        def step(self_, *a, **k):
-            timer._first = True
-            return orig_step(self_, *a, **k)
-
-        od.Odometry.register = register
-        sl.Slam.step = step
-
-
-def run(scene: str, width: int, duration: float, log: bool, out: Path | None, timer: _OdomTimer):
+def run(scene: str, width: int, duration: float, log: bool, out: Path | None, timer: OdomTimer):
     cfg = make_config("orient", [f"recorder.duration={duration}", f"camera.width={width}",
                                  f"camera.height={width * 3 // 4}"])
     odom0 = timer.total
@@ -72,7 +43,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2, help="interleaved on/off rounds for the overhead")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    timer = _OdomTimer()
+    timer = OdomTimer()
     with tempfile.TemporaryDirectory() as tmp:
         on, off, sizes, results = [], [], [], {}
         for i in range(args.rounds):

@@ -33,43 +33,12 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from odom_timer import OdomTimer  # noqa: E402  (tools/ is on sys.path when run as a script)
 
 RGB, DEPTH = "/camera/color/image_raw", "/camera/depth/image_raw"
 
 
-class _OdomTimer:
-    """Times the first odometry registration of each SLAM step (the tracking call)."""
-
-    def __init__(self):
-        import replay.slam.odometry as od
-        import replay.slam.slam as sl
-        self.total = 0.0
-        self.calls = 0
-        self._first = True
-        orig_register = od.Odometry.register
-        orig_step = sl.Slam.step
-        timer = self
-
-        def register(self_, *a, **k):
-            if not timer._first:
-                return orig_register(self_, *a, **k)
-            timer._first = False
-            t0 = time.perf_counter()
-            try:
-                return orig_register(self_, *a, **k)
-            finally:
-                timer.total += time.perf_counter() - t0
-                timer.calls += 1
-
-        def step(self_, *a, **k):
-            timer._first = True
-            return orig_step(self_, *a, **k)
-
-        od.Odometry.register = register
-        sl.Slam.step = step
-
-
-def timed_replay(src: Path, out: Path, timer: _OdomTimer) -> dict:
+def timed_replay(src: Path, out: Path, timer: OdomTimer) -> dict:
     from replay.slam.replay import replay_slam
     out.unlink(missing_ok=True)
     odom0, calls0 = timer.total, timer.calls
@@ -172,7 +141,7 @@ def main() -> None:
         return
 
     t_start = time.perf_counter()
-    timer = _OdomTimer()
+    timer = OdomTimer()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         short, long_ = tmp / "short.mcap", tmp / "long.mcap"

@@ -47,18 +47,12 @@ def find_logs(inputs: Sequence[str | os.PathLike[str]]) -> list[Path]:
     Raises:
         DepthError: an input does not exist, or no log was found.
     """
-    logs: list[Path] = []
-    for item in inputs:
-        p = Path(item)
-        if p.is_dir():
-            logs += sorted(q for q in p.rglob("*.mcap") if q.is_file())
-        elif p.exists():
-            logs.append(p)
-        else:
-            raise DepthError(f"{p}: no such log or folder")
-    if not logs:
-        raise DepthError(f"no .mcap logs in {', '.join(map(str, inputs))}")
-    return logs
+    from replay.log.errors import LogError
+    from replay.log.files import find_logs as find
+    try:
+        return find(inputs)
+    except LogError as err:
+        raise DepthError(*err.args) from err
 
 
 def describe_log(path: Path) -> LogSource:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from replay.errors import VslamError
 
@@ -21,26 +20,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_eval)
 
 
-def find_logs(items: list[str]) -> list[Path]:
-    """The logs named, with folders expanded to the ``*.mcap`` files under them (sorted).
-
-    Raises:
-        VslamError: a path that does not exist, or no log at all.
-    """
-    out: list[Path] = []
-    for item in items:
-        p = Path(item)
-        if p.is_dir():
-            out.extend(sorted(q for q in p.rglob("*.mcap") if not q.name.startswith(".")))
-        elif p.exists():
-            out.append(p)
-        else:
-            raise VslamError(f"{p}: no such file or folder")
-    if not out:
-        raise VslamError(f"no .mcap logs in {', '.join(items)}")
-    return out
-
-
 def _evaluate(path: str):
     from replay.metrics.session import evaluate_log
     return evaluate_log(path)
@@ -51,6 +30,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     from replay.log.output import atomic_output
     from replay.metrics.report import write_report
+
+    from replay.log.files import find_logs
 
     logs = find_logs(args.logs)
     if args.jobs < 1:

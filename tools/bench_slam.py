@@ -5,8 +5,9 @@ axis-aligned rectangle that fits around the start with clearance, back to the st
 (at least 60 s of driving at 0.25 m/s and 30°/s, 10 Hz).  The true pose is used only
 for scoring.  Prints ATE RMSE, final drift as % of path with loop closure off and
 on, tracking losses, map IoU against the ground truth (aligned by the known start
-pose), and ms per frame of the odometry call alone and of the whole step at 160×120
-and 320×240, measured interleaved on the same frames.
+pose), and ms per frame of the odometry call alone (the step's own tracking
+registration) and of the whole step, over every frame of the three loops at 160×120
+and at 320×240, both from the same run.
 
 Usage: python tools/bench_slam.py [--json] [--quick]
 """
@@ -187,44 +188,55 @@ def map_iou(spec, gt: OccupancyGrid, grid: OccupancyGrid | None) -> float:
     return float(np.mean(ious))
 
 
-def timing(spec, poses, width: int, height: int, n: int, cfg: SlamConfig,
-           nominal: bool) -> tuple[float, float, float]:
-    """ms per frame: the odometry call alone vs the whole step, interleaved on the same frames.
+def timed_slam(cfg: SlamConfig, camera: PinholeCamera, frames) -> tuple[Slam, list, dict]:
+    """Run SLAM on ``frames``, timing the odometry call alone and the whole step of each frame.
 
-    The odometry call alone is one ``Odom/Strategy`` registration of each frame against
-    the previous one.  Also returned: the ms per frame the step itself spent in Open3D
-    registrations (fallback method, relocalisation and loop checks included).
+    The odometry call is the step's tracking registration (frame to keyframe, from the
+    constant-velocity guess, with the keyframe's method), timed inside the very step it
+    belongs to, so both figures come from one run on the same frames; the other
+    registrations a step may make (fallback method, relocalisation, loop checks) count
+    as step.  For reference, a pure frame-to-frame pass (each frame on the previous one
+    from the identity, the default method) is timed interleaved on the same frames.
     """
-    cam = PinholeCamera.from_hfov(width, height, 90.0)
-    frames = render_sequence(spec, cam, poses[:n])
-    slam = Slam(cfg, slam_camera(cam, nominal))
+    slam = Slam(cfg, camera)
     odom = slam.odom
-    inner = [0.0]
     register = odom.register
+    calls: list[float] = []
 
     def timed(*a, **kw):
         t = time.perf_counter()
         try:
             return register(*a, **kw)
         finally:
-            inner[0] += time.perf_counter() - t
+            calls.append(time.perf_counter() - t)
 
-    t_odom, t_step = [], []
+    odom.register = timed
+    t = {"odom": 0.0, "step": 0.0, "registrations": 0.0, "f2f": 0.0, "frames": 0}
+    outs = []
     prev = None
     for k, (rgb, d) in enumerate(frames):
-        odom.register = timed
+        calls.clear()
         t0 = time.perf_counter()
-        slam.step(rgb, d, k * DT_NS)
+        outs.append(slam.step(rgb, d, k * DT_NS))
         t1 = time.perf_counter()
-        odom.register = register
         cur = make_rgbd(rgb, d)
-        if prev is not None:
+        if prev is not None and calls:
+            t["step"] += t1 - t0
+            t["odom"] += calls[0]
+            t["registrations"] += sum(calls)
             t2 = time.perf_counter()
-            odom.register(cur, prev, np.eye(4))
-            t_odom.append(time.perf_counter() - t2)
-            t_step.append(t1 - t0)
+            register(cur, prev, np.eye(4))
+            t["f2f"] += time.perf_counter() - t2
+            t["frames"] += 1
         prev = cur
-    return 1e3 * float(np.mean(t_odom)), 1e3 * float(np.mean(t_step)), 1e3 * inner[0] / len(frames)
+    return slam, outs, t
+
+
+def _ms(totals: list[dict]) -> dict:
+    n = max(1, sum(t["frames"] for t in totals))
+    out = {k: 1e3 * sum(t[k] for t in totals) / n for k in ("odom", "step", "registrations", "f2f")}
+    out["frames"] = n
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -241,37 +253,44 @@ def main(argv: list[str] | None = None) -> int:
     scam = slam_camera(cam, args.nominal_camera)
     rows = []
     scenes = SCENES[:1] if args.quick else SCENES
+    t160, t320 = [], []
+    cam320 = PinholeCamera.from_hfov(320, 240, 90.0)
     for scene_id in scenes:
         spec = load_scene(scene_id)
         gt = ground_truth_map(spec)
         poses = loop_trajectory(spec, gt)
         frames = render_sequence(spec, cam, poses)
         _, outs0 = run_slam(cfg_noloop, scam, frames)
-        slam, outs1 = run_slam(cfg, scam, frames)
+        slam, outs1, t = timed_slam(cfg, scam, frames)
+        t160.append(t)
         s0, s1 = score(spec, poses, outs0), score(spec, poses, outs1)
         iou = map_iou(spec, gt, slam.map())
         rows.append((spec.id, len(frames) / 10.0, s0, s1, iou))
+        del frames
+        frames = render_sequence(spec, cam320, poses[:300] if args.quick else poses)
+        t320.append(timed_slam(cfg, slam_camera(cam320, args.nominal_camera), frames)[2])
+        del frames
     print(f"{'scene':22s} {'dur s':>6s} {'path m':>7s} {'ATE m':>7s} {'drift% noloop':>13s} "
           f"{'drift% loop':>11s} {'losses':>6s} {'loops':>5s} {'kf':>4s} {'IoU':>5s}")
     for sid, dur, s0, s1, iou in rows:
         print(f"{sid:22s} {dur:6.1f} {s1['path']:7.2f} {s1['ate']:7.3f} {s0['drift_pct']:13.2f} "
               f"{s1['drift_pct']:11.2f} {s1['losses']:6d} {s1['loops']:5d} {s1['keyframes']:4d} {iou:5.2f}")
-    spec = load_scene(SCENES[0])
-    poses = loop_trajectory(spec, ground_truth_map(spec))
-    n = 60 if args.quick else 150
-    o160, s160, i160 = timing(spec, poses, 160, 120, n, cfg, args.nominal_camera)
-    o320, s320, i320 = timing(spec, poses, 320, 240, n // 2, cfg, args.nominal_camera)
-    for size, o, st, i in (("160x120", o160, s160, i160), ("320x240", o320, s320, i320)):
-        print(f"ms/frame {size}: odometry call {o:.2f}, whole step {st:.2f} ({st / o:.2f}x); "
-              f"in Open3D registrations {i:.2f}, the rest {st - i:.2f} ({st / max(i, 1e-9):.2f}x)")
+    t160, t320 = _ms(t160), _ms(t320)
+    for size, t in (("160x120", t160), ("320x240", t320)):
+        print(f"ms/frame {size} ({t['frames']} frames, all loops): odometry call {t['odom']:.2f}, whole step "
+              f"{t['step']:.2f} ({t['step'] / t['odom']:.2f}x); all registrations of the step "
+              f"{t['registrations']:.2f}, the rest {t['step'] - t['registrations']:.2f}; "
+              f"pure frame-to-frame odometry {t['f2f']:.2f}")
     res = {
         "ate_rmse_m": round(float(np.mean([r[3]["ate"] for r in rows])), 4),
         "drift_pct_no_loop": round(float(np.mean([r[2]["drift_pct"] for r in rows])), 3),
         "drift_pct_loop": round(float(np.mean([r[3]["drift_pct"] for r in rows])), 3),
         "losses": int(sum(r[3]["losses"] for r in rows)),
         "map_iou": round(float(np.mean([r[4] for r in rows])), 3),
-        "odom_ms_160": round(o160, 2), "step_ms_160": round(s160, 2),
-        "odom_ms_320": round(o320, 2), "step_ms_320": round(s320, 2),
+        "odom_ms_160": round(t160["odom"], 2), "step_ms_160": round(t160["step"], 2),
+        "odom_ms_320": round(t320["odom"], 2), "step_ms_320": round(t320["step"], 2),
+        "step_over_odom_160": round(t160["step"] / t160["odom"], 3),
+        "step_over_odom_320": round(t320["step"] / t320["odom"], 3),
     }
     if args.json:
         print(json.dumps(res))

@@ -58,7 +58,7 @@ class SlamConfig:
     odom_max_rotation: float = param(8.0, "a frame-to-frame turn larger than this (deg) beyond the "
                                      "motion guess is implausible", key="Odom/MaxRotation",
                                      range=(0.0, 180.0))
-    odom_max_speed: float = param(0.5, "frame-to-frame motion faster than this (m/s, + 2 cm) is implausible",
+    odom_max_speed: float = param(0.35, "frame-to-frame motion faster than this (m/s, + 2 cm) is implausible",
                                   key="Odom/MaxSpeed", range=(0.0, None))
     odom_max_turn_rate: float = param(60.0, "frame-to-frame turning faster than this (deg/s, + 2°) is implausible",
                                       key="Odom/MaxTurnRate", range=(0.0, None))

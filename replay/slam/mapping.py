@@ -78,7 +78,12 @@ def _unique_cells(xy: np.ndarray, cell: float) -> np.ndarray:
     """One representative point (the cell centre) per occupied local cell, sorted."""
     if len(xy) == 0:
         return np.zeros((0, 2), np.float32)
-    c = np.unique(np.floor(xy / cell).astype(np.int64), axis=0)
+    c = np.floor(xy / cell).astype(np.int64)
+    lo = c.min(axis=0)
+    span = int(c[:, 1].max() - lo[1]) + 1
+    # one int64 key per cell, ordered like the (x, y) rows: np.unique(axis=0) without its lexsort
+    key = np.unique((c[:, 0] - lo[0]) * span + (c[:, 1] - lo[1]))
+    c = np.stack([key // span + lo[0], key % span + lo[1]], axis=1)
     return ((c + 0.5) * cell).astype(np.float32)
 
 
@@ -145,8 +150,9 @@ class GlobalGrid:
         W = self.hits.shape[1]
         np.add.at(self.hits.reshape(-1), (hr - self.r0) * W + (hc - self.c0), weight)
         # a cell counts once per scan, however many rays cross it
-        flat = np.unique((fr - self.r0) * W + (fc - self.c0))
-        self.free.reshape(-1)[flat] += weight
+        seen = np.zeros(self.free.size, bool)
+        seen[(fr - self.r0) * W + (fc - self.c0)] = True
+        self.free.reshape(-1)[seen] += weight
 
     def to_grid(self) -> OccupancyGrid | None:
         """The fused map (-1 / 0 / 100) over the window of cells seen so far."""

@@ -257,6 +257,11 @@ class Slam:
             return Registration(guess, 0.0, 0.0, 0.0, False)
         kf = self.keyframes[self._ref]
         reg = self.odom.register(cur, kf.rgbd, guess, kf.method)
+        if not self._plausible(reg, guess) and not np.array_equal(self._velocity, np.eye(4)):
+            # the motion changed (a turn reversed, a stop): start again from standing still
+            still = self.odom.register(cur, kf.rgbd, self._T_ref_cur, kf.method)
+            if self._plausible(still, guess):
+                reg = still
         if kf.fallback in ("none", kf.method) or self._plausible(reg, guess, tight=True):
             return reg
         alt = self.odom.register(cur, kf.rgbd, guess, kf.fallback)
@@ -426,7 +431,7 @@ class Slam:
         pose = self.graph.poses[kid] @ reg.T
         jump, turn = _planar_delta(np.linalg.inv(self._pose) @ pose)
         lost_s = (self._t_ns - self._lost_since_ns) * 1e-9
-        if jump > 0.2 + self.cfg.reloc_max_speed * lost_s or \
+        if jump > 0.05 + self.cfg.reloc_max_speed * lost_s or \
                 turn > math.radians(10.0 + self.cfg.reloc_max_turn_rate * lost_s):
             return None
         self._ref = kid

@@ -68,6 +68,10 @@ class SlamConfig:
     odom_fallback_rotation: float = param(4.0, "an estimate this far (deg) from the motion prior also "
                                           "tries the fallback method", key="Odom/FallbackRotation",
                                           range=(0.0, 180.0))
+    odom_guess_fitness_drop: float = param(0.1, "a frame whose fitness falls this far below the previous "
+                                           "frame's is registered again from standing still (the motion "
+                                           "changed); the better fit wins (1 = never)",
+                                           key="Odom/GuessFitnessDrop", range=(0.0, 1.0))
     odom_max_out_of_plane: float = param(0.06, "6-DoF estimate off the floor plane by more than this "
                                          "(m of height, or rad of roll/pitch) is a failure",
                                          key="Odom/MaxOutOfPlane", range=(0.0, None))

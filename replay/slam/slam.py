@@ -133,6 +133,7 @@ class Slam:
         self._T_ref_cur = np.eye(4)          # current base_link in the reference keyframe
         self._velocity = np.eye(4)           # last frame-to-frame motion (constant-velocity guess)
         self._pose = np.eye(4)
+        self._last_fitness = 1.0             # fitness of the last tracked frame
         self._path_m = 0.0
         self._lost_frames = 0
         self._state = Tracking.OK
@@ -145,6 +146,8 @@ class Slam:
         self._loop_checked = 0
         self._grid_poses: list[np.ndarray] = []
         self._period_ns = int(round(1e9 / c.detection_rate))
+        # the per-frame degeneracy check samples about 40 x 30 normals whatever the image size
+        self._coarse_step = max(2, camera.width // 40)
 
     # -- public --------------------------------------------------------------------------------
     @property
@@ -207,7 +210,7 @@ class Slam:
             else:
                 self._enter_lost()
         elif self._state != Tracking.LOST:
-            reg = self._track(cur, depth_ok)
+            reg = self._track(cur, depth, depth_ok)
             fitness, rmse = reg.fitness, reg.inlier_rmse
             if self._plausible(reg, self._guess()):
                 self._accept(reg)
@@ -251,20 +254,43 @@ class Slam:
     def _guess(self) -> np.ndarray:
         return self._T_ref_cur @ self._velocity
 
-    def _track(self, cur, depth_ok: bool) -> Registration:
+    def _methods(self, depth: np.ndarray, step: int) -> tuple[str, str]:
+        """(method, fallback) for tracking against a view with this depth image."""
+        c = self.cfg
+        method, fallback = c.odom_strategy, c.odom_fallback_strategy
+        if method == "point_to_plane" and fallback != "none" and planar_constraint(
+                depth, self.camera, self.odom.T_bc, c.odom_depth_max, step) < c.odom_min_planar_constraint:
+            # point-to-plane would slide along the walls here, unnoticed: it may not even be the fallback
+            method = c.odom_degenerate_strategy
+            fallback = "hybrid" if method != "hybrid" else "intensity"
+        return method, fallback
+
+    def _track(self, cur, depth: np.ndarray, depth_ok: bool) -> Registration:
         guess = self._guess()
         if not depth_ok:
             return Registration(guess, 0.0, 0.0, 0.0, False)
         kf = self.keyframes[self._ref]
-        reg = self.odom.register(cur, kf.rgbd, guess, kf.method)
-        if not self._plausible(reg, guess) and not np.array_equal(self._velocity, np.eye(4)):
-            # the motion changed (a turn reversed, a stop): start again from standing still
-            still = self.odom.register(cur, kf.rgbd, self._T_ref_cur, kf.method)
-            if self._plausible(still, guess):
+        method, fallback = kf.method, kf.fallback
+        if method == "point_to_plane" and fallback != "none":
+            # the keyframe was well constrained, but the view may have turned degenerate since
+            # (driving into a corridor): then even standing still fits, and the estimate stalls
+            # then the degenerate strategy leads, and point-to-plane, which still gets turns
+            # right there, is its fallback
+            if self._methods(depth, self._coarse_step)[0] != method:
+                method, fallback = self.cfg.odom_degenerate_strategy, method
+        reg = self.odom.register(cur, kf.rgbd, guess, method)
+        moving = not np.array_equal(self._velocity, np.eye(4))
+        ok = self._plausible(reg, guess)
+        if moving and (not ok or reg.fitness < self._last_fitness - self.cfg.odom_guess_fitness_drop):
+            # the motion changed (a turn began, ended or reversed) and the constant-velocity
+            # guess led astray, which shows as a sudden fall in fitness: start again from
+            # standing still, and keep the better fit
+            still = self.odom.register(cur, kf.rgbd, self._T_ref_cur, method)
+            if self._plausible(still, guess) and (not ok or still.fitness > reg.fitness + 0.5 * self.cfg.odom_guess_fitness_drop):
                 reg = still
-        if kf.fallback in ("none", kf.method) or self._plausible(reg, guess, tight=True):
+        if fallback in ("none", method) or self._plausible(reg, guess, tight=True):
             return reg
-        alt = self.odom.register(cur, kf.rgbd, guess, kf.fallback)
+        alt = self.odom.register(cur, kf.rgbd, guess, fallback)
         if self._plausible(alt, guess, tight=True) or not self._plausible(reg, guess):
             return alt
         if self._plausible(alt, guess):
@@ -307,6 +333,7 @@ class Slam:
         self._T_ref_cur = reg.T
         self._pose = self.graph.poses[self._ref] @ reg.T
         self._velocity = np.linalg.inv(prev) @ self._pose
+        self._last_fitness = reg.fitness
         self._path_m += _planar_delta(self._velocity)[0]
 
     def _enter_lost(self) -> None:
@@ -331,13 +358,7 @@ class Slam:
         return True
 
     def _add_keyframe(self, t_ns: int, cur, rgb, depth, pose: np.ndarray, edge: Edge | None) -> None:
-        c = self.cfg
-        method, fallback = c.odom_strategy, c.odom_fallback_strategy
-        if method == "point_to_plane" and fallback != "none" and \
-                planar_constraint(depth, self.camera, self.odom.T_bc, c.odom_depth_max) < c.odom_min_planar_constraint:
-            # point-to-plane would slide along the walls here, unnoticed: it may not even be the fallback
-            method = c.odom_degenerate_strategy
-            fallback = "hybrid" if method != "hybrid" else "intensity"
+        method, fallback = self._methods(depth, 2)
         kf = _Keyframe(len(self.keyframes), int(t_ns), cur, rgb, depth, self.scans.build(depth), self._path_m,
                        method, fallback)
         self.keyframes.append(kf)
@@ -348,6 +369,7 @@ class Slam:
         self._ref = kf.id
         self._T_ref_cur = np.eye(4)
         self._pose = pose.copy()
+        self._last_fitness = 1.0             # the keyframe registers perfectly on itself
 
     def _reset(self, t_ns: int, cur, rgb, depth) -> None:
         """Odom/ResetCountdown: restart tracking at the last good pose, weakly tied to the graph."""

@@ -12,7 +12,7 @@ from hypothesis.extra import numpy as hnp
 from log_samples import CAMERA, sample_values, write_sample
 from replay.grid import OccupancyGrid
 from replay.log import LogReader, typestore
-from replay.log.messages import from_ros, image_encoding, msgtype_of, to_ros
+from replay.log.messages import from_ros, image_cdr, image_encoding, msgtype_of, to_ros
 
 
 def roundtrip(value: object, msgtype: str | None = None) -> object:
@@ -59,6 +59,19 @@ def test_images_roundtrip_bit_for_bit(img: np.ndarray) -> None:
         img = np.stack([img] * 3, axis=-1)
     back = roundtrip(img)
     assert back.dtype == img.dtype and back.shape == img.shape and back.tobytes() == img.tobytes()
+
+
+@settings(max_examples=40, deadline=None)
+@given(hnp.arrays(st.sampled_from([np.uint8, np.float32, np.uint16]),
+                  st.tuples(st.integers(1, 9), st.integers(1, 9))),
+       st.integers(0, 2**40), st.text(max_size=7))
+def test_fast_image_encoder_writes_the_typestores_bytes(img: np.ndarray, stamp_ns: int, frame_id: str) -> None:
+    # the recorder's image path skips the generic serializer: its bytes must be the same
+    if img.dtype == np.uint8:
+        img = np.stack([img] * 3, axis=-1)
+    ref = bytes(typestore().serialize_cdr(to_ros(img, "sensor_msgs/msg/Image", stamp_ns, frame_id),
+                                          "sensor_msgs/msg/Image"))
+    assert image_cdr(img, stamp_ns, frame_id) == ref
 
 
 def test_image_encodings_follow_ros_names() -> None:

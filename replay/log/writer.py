@@ -8,11 +8,12 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, BinaryIO, Mapping
 
+import numpy as np
 from mcap.writer import CompressionType, Writer as McapWriter
 
 from replay.log import types as T
 from replay.log.errors import LogError
-from replay.log.messages import msgtype_of, to_ros
+from replay.log.messages import image_cdr, msgtype_of, to_ros
 
 # A fixed library string: the bytes of a log do not depend on the mcap
 # package's version string, only on this format's version.
@@ -137,8 +138,11 @@ class LogWriter:
         if frame_id is None:
             spec = T.TOPICS.get(topic)
             frame_id = spec.frame_id if spec else ""
-        msg = to_ros(value, msgtype, log_time_ns, frame_id)
-        self.write_raw(topic, bytes(T.typestore().serialize_cdr(msg, msgtype)), log_time_ns)
+        if msgtype == T.IMAGE and isinstance(value, np.ndarray):
+            data = image_cdr(value, log_time_ns, frame_id)   # the typestore's bytes, in one copy
+        else:
+            data = bytes(T.typestore().serialize_cdr(to_ros(value, msgtype, log_time_ns, frame_id), msgtype))
+        self.write_raw(topic, data, log_time_ns)
 
     def write_raw(self, topic: str, data: bytes, log_time_ns: int) -> None:
         """Append already CDR-encoded bytes to a registered topic.

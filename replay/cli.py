@@ -53,8 +53,12 @@ def _body(argv: list[str]) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``vslam-replay``; returns the exit status."""
-    _one_line_warnings()
-    return run_main(_body, argv, PROG)
+    # every call shows its own warnings: a fresh filter forgets what an earlier call in
+    # this process showed (the same unfinished log, opened again)
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")
+        _one_line_warnings()
+        return run_main(_body, argv, PROG)
 
 
 if __name__ == "__main__":

@@ -134,3 +134,39 @@ def test_reader_gives_back_the_written_values(tmp_path: Path) -> None:
         if topic != "/tf_static":
             for (_, a), (_, b) in zip(items, got[topic]):
                 assert_same(a, b)
+
+
+def _random_matrix(rng: np.random.Generator) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    M = np.eye(4)
+    M[:3, :3] = Rotation.from_rotvec(rng.normal(size=3) * rng.uniform(0, 3)).as_matrix()
+    M[:3, 3] = rng.normal(size=3) * 5
+    return M
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_fast_encoders_write_the_typestores_bytes(seed: int) -> None:
+    # the recorder's per-tick messages skip the generic serializer: same bytes or a broken log
+    from replay.camera import PinholeCamera
+    from replay.log import types as T
+    from replay.log.fastcdr import FAST, fast_cdr
+    from replay.log.messages import Odometry, Pose, Transform
+
+    rng = np.random.default_rng(seed)
+    names = ["", "map", "base_link", "camera_color_optical_frame", "é"]
+    frame = lambda: names[rng.integers(len(names))]  # noqa: E731
+    values = {
+        T.TF: [Transform(frame(), frame(), _random_matrix(rng)) for _ in range(int(rng.integers(0, 4)))],
+        T.POSE_STAMPED: Pose(_random_matrix(rng), frame()),
+        T.ODOMETRY: Odometry(_random_matrix(rng), frame(), frame(), float(rng.normal()), float(rng.normal())),
+        T.CAMERA_INFO: PinholeCamera.from_hfov(int(rng.integers(16, 640)), int(rng.integers(12, 480)),
+                                               float(rng.uniform(40, 120))),
+        T.IMAGE: rng.integers(0, 256, (int(rng.integers(1, 9)), int(rng.integers(1, 9)), 3), dtype=np.uint8),
+    }
+    assert set(values) == set(FAST)
+    stamp = int(rng.integers(0, 2**40))
+    for msgtype, value in values.items():
+        fid = frame()
+        ref = bytes(typestore().serialize_cdr(to_ros(value, msgtype, stamp, fid), msgtype))
+        assert fast_cdr(value, msgtype, stamp, fid) == ref, msgtype

@@ -4,20 +4,76 @@ from __future__ import annotations
 
 import json
 import os
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from types import TracebackType
-from typing import Any, BinaryIO, Mapping
+from typing import Any, BinaryIO, Callable, Mapping
 
-import numpy as np
 from mcap.writer import CompressionType, Writer as McapWriter
 
 from replay.log import types as T
 from replay.log.errors import LogError
-from replay.log.messages import image_cdr, msgtype_of, to_ros
+from replay.log.fastcdr import fast_cdr
+from replay.log.messages import msgtype_of, to_ros
 
 # A fixed library string: the bytes of a log do not depend on the mcap
 # package's version string, only on this format's version.
 LIBRARY = "vslam-explore-log/1"
+
+
+class _Background:
+    """Runs the MCAP writer's calls, in order, on one background thread.
+
+    Chunk compression (zstd) and file writes release the GIL, so they overlap with the
+    recorder's next tick instead of adding to it.  One thread and a FIFO keep the
+    bytes exactly those of writing inline.  At most ``max_pending`` calls wait; the
+    first error (a full disk) stops the calls behind it and is raised to the caller
+    at its next call, as the OSError it was.
+    """
+
+    def __init__(self, max_pending: int = 64) -> None:
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vslam-log-writer")
+        self._pending: deque[Future] = deque()
+        self._max = max_pending
+        self._error: BaseException | None = None
+
+    def _run(self, fn: Callable[..., Any], args: tuple, kwargs: dict) -> Any:
+        if self._error is not None:
+            return None
+        try:
+            return fn(*args, **kwargs)
+        except BaseException as err:
+            self._error = err
+            raise
+
+    def submit(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Future:
+        if self._error is not None and not self._pending:
+            raise self._error
+        while self._pending and (self._pending[0].done() or len(self._pending) >= self._max):
+            self._pending.popleft().result()
+        fut = self._pool.submit(self._run, fn, args, kwargs)
+        self._pending.append(fut)
+        return fut
+
+    def call(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+        """Run ``fn`` after everything submitted before it and return its result."""
+        self.drain()
+        if self._error is not None:
+            raise self._error
+        return fn(*args, **kwargs)
+
+    def drain(self) -> None:
+        while self._pending:
+            self._pending.popleft().result()
+
+    def shutdown(self, *, raise_errors: bool = True) -> None:
+        try:
+            if raise_errors:
+                self.drain()
+        finally:
+            self._pending.clear()
+            self._pool.shutdown(wait=True)
 
 
 class LogWriter:
@@ -68,6 +124,8 @@ class LogWriter:
         # Chunks are closed here, never by size inside mcap, so that the time rule holds.
         self._mcap = McapWriter(self._stream, chunk_size=1 << 62, compression=comp)
         self._mcap.start(profile=T.PROFILE, library=LIBRARY)
+        self._bg = _Background()
+        self._inflight: Future | None = None   # the last chunk's flush, until it is done
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, tuple[int, str]] = {}  # topic → (channel id, msgtype)
         self._counts: dict[str, int] = {}
@@ -105,12 +163,12 @@ class LogWriter:
             raise LogError(f"unknown message type {msgtype!r}")
         if msgtype not in self._schemas:
             enc, data = schema or (T.SCHEMA_ENCODING, T.schema_text(msgtype).encode())
-            self._schemas[msgtype] = self._mcap.register_schema(msgtype, enc, data)
+            self._schemas[msgtype] = self._bg.call(self._mcap.register_schema, msgtype, enc, data)
         if channel_metadata is None:
             lat = latched if latched is not None else bool(spec and spec.latched)
             channel_metadata = {"offered_qos_profiles": T.qos_profiles(lat)}
-        cid = self._mcap.register_channel(topic, T.MESSAGE_ENCODING, self._schemas[msgtype],
-                                          dict(channel_metadata))
+        cid = self._bg.call(self._mcap.register_channel, topic, T.MESSAGE_ENCODING, self._schemas[msgtype],
+                            dict(channel_metadata))
         self._channels[topic] = (cid, msgtype)
         self._counts[topic] = 0
         return cid
@@ -138,9 +196,9 @@ class LogWriter:
         if frame_id is None:
             spec = T.TOPICS.get(topic)
             frame_id = spec.frame_id if spec else ""
-        if msgtype == T.IMAGE and isinstance(value, np.ndarray):
-            data = image_cdr(value, log_time_ns, frame_id)   # the typestore's bytes, in one copy
-        else:
+        # the hot per-tick types have direct encoders (the typestore's bytes, tested)
+        data = fast_cdr(value, msgtype, log_time_ns, frame_id)
+        if data is None:
             data = bytes(T.typestore().serialize_cdr(to_ros(value, msgtype, log_time_ns, frame_id), msgtype))
         self.write_raw(topic, data, log_time_ns)
 
@@ -161,6 +219,11 @@ class LogWriter:
         # A chunk closes only where log time advances: the messages of one instant (a
         # tick's images and the SLAM outputs computed from them) never straddle two
         # chunks, so a killed recording loses whole ticks, never half of one.
+        if t != self._last_ns and self._inflight is not None:
+            # the chunk closed at the last instant is compressed and on disk before a new
+            # instant begins: a killed writer still loses only the open chunk
+            self._bg.drain()
+            self._inflight = None
         if self._chunk_start is not None and t != self._last_ns and (
                 t - self._chunk_start >= self._chunk_ns or self._chunk_fill >= self._chunk_bytes):
             self.flush()
@@ -169,15 +232,15 @@ class LogWriter:
         if self._first_ns is None:
             self._first_ns = t
         self._last_ns = t
-        self._mcap.add_message(entry[0], log_time=t, data=data, publish_time=t,
-                               sequence=self._counts[topic])
+        self._bg.submit(self._mcap.add_message, entry[0], log_time=t, data=data, publish_time=t,
+                        sequence=self._counts[topic])
         self._counts[topic] += 1
         self._chunk_fill += len(data)
 
     def flush(self) -> None:
         """Close the open chunk and flush it to the operating system."""
         if self._chunk_start is not None:
-            self._mcap.flush()
+            self._inflight = self._bg.submit(self._mcap.flush)
             self._chunk_start, self._chunk_fill = None, 0
 
     # --- metadata and attachments ----------------------------------------------------
@@ -190,8 +253,8 @@ class LogWriter:
             data: string keys; string values as they are, others as JSON text.
         """
         self.flush()
-        self._mcap.add_metadata(name, {str(k): v if isinstance(v, str) else
-                                       json.dumps(v, sort_keys=True) for k, v in data.items()})
+        self._bg.submit(self._mcap.add_metadata, name, {str(k): v if isinstance(v, str) else
+                                                        json.dumps(v, sort_keys=True) for k, v in data.items()})
 
     def add_attachment(self, name: str, media_type: str, data: bytes, log_time_ns: int | None = None) -> None:
         """Attach a file (scene JSON, config TOML, ground-truth map PNG).
@@ -204,8 +267,8 @@ class LogWriter:
         """
         self.flush()
         t = self._last_ns if log_time_ns is None else int(log_time_ns)
-        self._mcap.add_attachment(create_time=t, log_time=t, name=name, media_type=media_type,
-                                  data=bytes(data))
+        self._bg.submit(self._mcap.add_attachment, create_time=t, log_time=t, name=name,
+                        media_type=media_type, data=bytes(data))
 
     # --- closing ---------------------------------------------------------------------
 
@@ -216,9 +279,10 @@ class LogWriter:
         from replay.log.metadata import rosbag2_metadata
         self.flush()
         topics = [(topic, msgtype, self._counts[topic]) for topic, (_, msgtype) in self._channels.items()]
-        self._mcap.add_metadata("rosbag2", {"serialized_metadata": rosbag2_metadata(
+        self._bg.submit(self._mcap.add_metadata, "rosbag2", {"serialized_metadata": rosbag2_metadata(
             topics, self._first_ns or 0, self._last_ns)})
-        self._mcap.finish()
+        self._bg.submit(self._mcap.finish)
+        self._bg.shutdown()
         self._closed = True
         if self._owns_stream:
             self._stream.close()
@@ -230,8 +294,10 @@ class LogWriter:
             # best effort: after a write error (a full disk) what is on disk stays readable
             try:
                 self.flush()
-            except OSError:
+                self._bg.drain()
+            except Exception:  # noqa: BLE001  (the error was reported where it happened)
                 pass
+            self._bg.shutdown(raise_errors=False)
             if self._owns_stream:
                 try:
                     self._stream.close()

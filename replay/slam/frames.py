@@ -40,8 +40,9 @@ def validate_frame(rgb: np.ndarray, depth: np.ndarray | None, camera: PinholeCam
         raise SlamError(f"depth must be an array of shape ({h}, {w}), got "
                         f"{getattr(depth, 'shape', type(depth).__name__)}")
     if depth.dtype == np.uint16:
-        d = depth.astype(np.float32) * np.float32(1e-3)
-    elif depth.dtype in (np.float32, np.float64):
+        # millimetres: always finite and >= 0, 0 already means missing
+        return np.ascontiguousarray(rgb), depth.astype(np.float32) * np.float32(1e-3)
+    if depth.dtype in (np.float32, np.float64):
         d = depth.astype(np.float32)
     else:
         raise SlamError(f"depth must be float32/float64 metres or uint16 millimetres, got {depth.dtype}")

@@ -102,6 +102,18 @@ class Odometry:
         return Registration(T, float(res.fitness), float(res.inlier_rmse), float(oop), True)
 
 
+_RAYS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _rays(camera: PinholeCamera, shape: tuple[int, int], step: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per sampled pixel, x/z and y/z of its optical ray (cached per camera and step)."""
+    key = (camera.fx, camera.fy, camera.cx, camera.cy, shape, step)
+    if key not in _RAYS:
+        vs, us = np.mgrid[0:shape[0]:step, 0:shape[1]:step]
+        _RAYS[key] = ((us - camera.cx) / camera.fx, (vs - camera.cy) / camera.fy)
+    return _RAYS[key]
+
+
 def planar_constraint(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray, depth_max: float,
                       step: int = 2) -> float:
     """How well point-to-plane odometry is constrained in the floor plane by this depth image.
@@ -113,19 +125,20 @@ def planar_constraint(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray
     """
     z = depth[::step, ::step].astype(np.float64)
     z[z > depth_max] = 0.0
-    vs, us = np.mgrid[0:depth.shape[0]:step, 0:depth.shape[1]:step]
-    P = np.stack([(us - camera.cx) * z / camera.fx, (vs - camera.cy) * z / camera.fy, z], axis=-1)
-    du = P[1:-1, 2:] - P[1:-1, :-2]
-    dv = P[2:, 1:-1] - P[:-2, 1:-1]
-    n = np.cross(du, dv)
+    xr, yr = _rays(camera, depth.shape, step)
+    X, Y = xr * z, yr * z
+    # central differences along u and v; normal = du x dv (written out: np.cross is slow on small arrays)
+    dux, duy, duz = X[1:-1, 2:] - X[1:-1, :-2], Y[1:-1, 2:] - Y[1:-1, :-2], z[1:-1, 2:] - z[1:-1, :-2]
+    dvx, dvy, dvz = X[2:, 1:-1] - X[:-2, 1:-1], Y[2:, 1:-1] - Y[:-2, 1:-1], z[2:, 1:-1] - z[:-2, 1:-1]
     zc = z[1:-1, 1:-1]
     ok = (zc > 0) & (z[1:-1, 2:] > 0) & (z[1:-1, :-2] > 0) & (z[2:, 1:-1] > 0) & (z[:-2, 1:-1] > 0)
     # drop normals across depth discontinuities
-    ok &= (np.abs(du[..., 2]) < 0.1 * zc) & (np.abs(dv[..., 2]) < 0.1 * zc)
-    n = n[ok]
-    if len(n) < 50:
+    ok &= (np.abs(duz) < 0.1 * zc) & (np.abs(dvz) < 0.1 * zc)
+    if np.count_nonzero(ok) < 50:
         return 0.0
+    n = np.stack([(duy * dvz - duz * dvy)[ok], (duz * dvx - dux * dvz)[ok], (dux * dvy - duy * dvx)[ok]], axis=1)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     nb = n @ T_bc[:3, :3].T
-    H = nb[:, :2].T @ nb[:, :2] / len(nb)
-    return float(np.linalg.eigvalsh(H)[0])
+    a, b, c = float(np.mean(nb[:, 0] ** 2)), float(np.mean(nb[:, 0] * nb[:, 1])), float(np.mean(nb[:, 1] ** 2))
+    # smallest eigenvalue of [[a, b], [b, c]]
+    return 0.5 * (a + c) - math.sqrt(0.25 * (a - c) ** 2 + b * b)

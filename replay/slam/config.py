@@ -68,6 +68,9 @@ class SlamConfig:
     odom_fallback_rotation: float = param(4.0, "an estimate this far (deg) from the motion prior also "
                                           "tries the fallback method", key="Odom/FallbackRotation",
                                           range=(0.0, 180.0))
+    odom_degenerate_motion_prior: bool = param(True, "on a keyframe below Odom/MinPlanarConstraint, the "
+                                               "direction its surfaces leave unconstrained (along a plain "
+                                               "wall ahead) keeps the motion guess", key="Odom/DegenerateMotionPrior")
     odom_guess_fitness_drop: float = param(0.1, "a frame whose fitness falls this far below the previous "
                                            "frame's is registered again from standing still (the motion "
                                            "changed); the better fit wins (1 = never)",

@@ -116,12 +116,22 @@ def _rays(camera: PinholeCamera, shape: tuple[int, int], step: int) -> tuple[np.
 
 def planar_constraint(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray, depth_max: float,
                       step: int = 2) -> float:
+    """How well point-to-plane odometry is constrained in the floor plane (see :func:`weakest_direction`)."""
+    return weakest_direction(depth, camera, T_bc, depth_max, step)[0]
+
+
+def weakest_direction(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray, depth_max: float,
+                      step: int = 2) -> tuple[float, tuple[float, float]]:
     """How well point-to-plane odometry is constrained in the floor plane by this depth image.
 
     The smallest eigenvalue of the mean of ``n_xy n_xyᵀ`` over the surface normals of
     the image (floor included, with a zero horizontal part).  Near 0 when every
     surface is parallel to one vertical plane (a wall ahead): point-to-plane then
     slides along it, and a photometric method must take over.
+
+    Returns:
+        (that eigenvalue, its unit eigenvector (x, y) in base_link: the direction of
+        planar motion the surfaces constrain least, e.g. along the wall ahead).
     """
     z = depth[::step, ::step].astype(np.float64)
     z[z > depth_max] = 0.0
@@ -135,10 +145,16 @@ def planar_constraint(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray
     # drop normals across depth discontinuities
     ok &= (np.abs(duz) < 0.1 * zc) & (np.abs(dvz) < 0.1 * zc)
     if np.count_nonzero(ok) < 50:
-        return 0.0
+        return 0.0, (0.0, 0.0)
     n = np.stack([(duy * dvz - duz * dvy)[ok], (duz * dvx - dux * dvz)[ok], (dux * dvy - duy * dvx)[ok]], axis=1)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     nb = n @ T_bc[:3, :3].T
     a, b, c = float(np.mean(nb[:, 0] ** 2)), float(np.mean(nb[:, 0] * nb[:, 1])), float(np.mean(nb[:, 1] ** 2))
-    # smallest eigenvalue of [[a, b], [b, c]]
-    return 0.5 * (a + c) - math.sqrt(0.25 * (a - c) ** 2 + b * b)
+    # smallest eigenvalue of [[a, b], [b, c]] and its eigenvector
+    lam = 0.5 * (a + c) - math.sqrt(0.25 * (a - c) ** 2 + b * b)
+    if abs(b) > 1e-12:
+        ux, uy = b, lam - a
+    else:
+        ux, uy = (1.0, 0.0) if a <= c else (0.0, 1.0)
+    n = math.hypot(ux, uy)
+    return lam, (ux / n, uy / n)

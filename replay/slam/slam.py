@@ -25,7 +25,7 @@ from replay.slam.errors import SlamError
 from replay.slam.frames import validate_frame
 from replay.slam.graph import Edge, PoseGraph
 from replay.slam.mapping import GlobalGrid, Scan, ScanBuilder
-from replay.slam.odometry import Odometry, Registration, make_rgbd, pin_threads, planar_constraint
+from replay.slam.odometry import Odometry, Registration, make_rgbd, pin_threads, planar_constraint, weakest_direction
 
 # standard deviations of graph edges (m, rad): odometry per keyframe step, loops, resets
 _ODOM_SIGMA = (0.02, math.radians(1.0))
@@ -79,6 +79,7 @@ class _Keyframe:
     path_m: float                         # distance travelled when it was taken
     method: str                           # odometry method for frames tracked against it
     fallback: str
+    free_dir: tuple[float, float] | None = None   # motion its view cannot constrain (degenerate)
     features: feat.Features | None = field(default=None, repr=False)
 
 
@@ -278,19 +279,42 @@ class Slam:
             # right there, is its fallback
             if self._methods(depth, self._coarse_step)[0] != method:
                 method, fallback = self.cfg.odom_degenerate_strategy, method
-        reg = self.odom.register(cur, kf.rgbd, guess, method)
+        tried: list[Registration] = []
+
+        def register(init: np.ndarray, meth: str) -> Registration:
+            tried.append(self.odom.register(cur, kf.rgbd, init, meth))
+            return tried[-1]
+
+        reg = self._track_methods(register, guess, method, fallback)
+        if kf.free_dir is not None and tried[0].solved and not self._plausible(reg, guess):
+            # Odom/DegenerateMotionPrior: the keyframe's surfaces leave one direction of planar
+            # motion unobserved (a plain wall ahead) and the estimate slid along it: there the
+            # first estimate keeps the motion guess, the rest (the turn, the distance to the
+            # wall) is measured
+            reg = tried[0]
+            ux, uy = kf.free_dir
+            T = reg.T.copy()
+            d = (T[0, 3] - guess[0, 3]) * ux + (T[1, 3] - guess[1, 3]) * uy
+            T[0, 3] -= d * ux
+            T[1, 3] -= d * uy
+            reg = Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
+        return reg
+
+    def _track_methods(self, register, guess: np.ndarray, method: str, fallback: str) -> Registration:
+        """The tracking registration: the method from the guess, from standing still, the fallback."""
+        reg = register(guess, method)
         moving = not np.array_equal(self._velocity, np.eye(4))
         ok = self._plausible(reg, guess)
         if moving and (not ok or reg.fitness < self._last_fitness - self.cfg.odom_guess_fitness_drop):
             # the motion changed (a turn began, ended or reversed) and the constant-velocity
             # guess led astray, which shows as a sudden fall in fitness: start again from
             # standing still, and keep the better fit
-            still = self.odom.register(cur, kf.rgbd, self._T_ref_cur, method)
+            still = register(self._T_ref_cur, method)
             if self._plausible(still, guess) and (not ok or still.fitness > reg.fitness + 0.5 * self.cfg.odom_guess_fitness_drop):
                 reg = still
         if fallback in ("none", method) or self._plausible(reg, guess, tight=True):
             return reg
-        alt = self.odom.register(cur, kf.rgbd, guess, fallback)
+        alt = register(guess, fallback)
         if self._plausible(alt, guess, tight=True) or not self._plausible(reg, guess):
             return alt
         if self._plausible(alt, guess):
@@ -359,8 +383,14 @@ class Slam:
 
     def _add_keyframe(self, t_ns: int, cur, rgb, depth, pose: np.ndarray, edge: Edge | None) -> None:
         method, fallback = self._methods(depth, 2)
+        free_dir = None
+        c = self.cfg
+        if c.odom_degenerate_motion_prior:
+            lam, u = weakest_direction(depth, self.camera, self.odom.T_bc, c.odom_depth_max, 2)
+            if lam < c.odom_min_planar_constraint and u != (0.0, 0.0):
+                free_dir = u
         kf = _Keyframe(len(self.keyframes), int(t_ns), cur, rgb, depth, self.scans.build(depth), self._path_m,
-                       method, fallback)
+                       method, fallback, free_dir)
         self.keyframes.append(kf)
         self.graph.add_node(pose)
         if edge is not None:

@@ -181,3 +181,23 @@ def test_reset_countdown_restarts_tracking_from_the_last_pose_when_relocalisatio
     assert [o.tracking for o in states[:4]] == [Tracking.LOST] * 4
     assert states[4].tracking == Tracking.OK and states[4].is_keyframe
     assert np.array_equal(states[4].pose, last.pose) and states[-1].n_losses == 1
+
+
+@pytest.mark.parametrize("prior", [True, False])
+def test_turning_in_front_of_a_plain_wall_is_tracked_with_the_degenerate_motion_prior(prior):
+    # bench31/07 starts 0.5 m from a plain wall: every surface in view is that wall, so the
+    # registration slides along it; only the motion guess says the robot did not
+    from recorder.sim.suites import load_scene
+
+    spec = load_scene("bench31/07")
+    with World(spec, CAMERA) as w:
+        w.set_pose(*spec.start)
+        slam = Slam(apply_overrides(SlamConfig(), [f"Odom/DegenerateMotionPrior={str(prior).lower()}"]),
+                    SLAM_CAMERA)
+        start, outs = _run(w, slam, [Action.LEFT] * 30 + [None])
+        lost = sum(o.tracking == Tracking.LOST for o in outs)
+        if prior:
+            dist, dyaw = _error(w, start, outs[-1])
+            assert lost == 0 and dyaw < 2.0 and dist < 0.05
+        else:
+            assert lost > 20   # what the prior is for: without it the whole turn is lost

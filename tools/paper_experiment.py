@@ -222,10 +222,14 @@ DISCUSSION = """Why, as far as we can tell (this paragraph is the one hand-writt
   its feature odometry and the paper's Habitat scenes fail in other places. Our count is of
   loss events as our SLAM defines them (a relapse within a second of a relocalisation is the
   same event), which need not match the paper's count.
-- Large-scene coverage is far below the paper's for every variant: a wrongly registered turn in
-  a corridor rotates part of the SLAM map, the frontiers behind the ghost walls become
-  unreachable, and the session ends when nothing reachable is left. This is the SLAM's weakness
-  (issue 4), not the exploration's; the drift-aware columns (aligned coverage, IoU) show it.
+- Large-scene coverage is below the paper's for every variant, for two reasons seen in the
+  maps. Sessions end early when every frontier is unreachable for the stall timeout; in
+  bench31/13 (all four variants) the SLAM map marks an obstacle cell under the robot in a
+  doorway, the planner refuses to start from inside an obstacle, and every frontier becomes
+  unreachable (a costmap would clear the robot's footprint; not done yet). And wrong
+  registrations on turns in long corridors still rotate parts of the map in the largest
+  flats, which hides frontiers behind ghost walls; the drift-aware columns (aligned coverage,
+  IoU) show where.
 - With one repeat on a third of the suite, differences of one scene are within noise.
 - Monocular mode: the depth network was trained at the scale a CPU affords here, far below the
   paper's, and SLAM on its depth loses most geometry, so coverage is well under the paper's

@@ -224,9 +224,9 @@ DISCUSSION = """Why, as far as we can tell (this paragraph is the one hand-writt
   same event), which need not match the paper's count.
 - Large-scene coverage is below the paper's for every variant, for two reasons seen in the
   maps. Sessions end early when every frontier is unreachable for the stall timeout; in
-  bench31/13 (all four variants) the SLAM map marks an obstacle cell under the robot in a
-  doorway, the planner refuses to start from inside an obstacle, and every frontier becomes
-  unreachable (a costmap would clear the robot's footprint; not done yet). And wrong
+  bench31/13 (all four variants) the explorer scores the frontiers left unreachable from a
+  doorway and ends, while a fresh explorer given the same SLAM map and pose reaches every
+  one of them: the cause is in the explorer's state, not yet found. And wrong
   registrations on turns in long corridors still rotate parts of the map in the largest
   flats, which hides frontiers behind ghost walls; the drift-aware columns (aligned coverage,
   IoU) show where.

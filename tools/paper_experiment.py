@@ -224,9 +224,11 @@ DISCUSSION = """Why, as far as we can tell (this paragraph is the one hand-writt
   same event), which need not match the paper's count.
 - Large-scene coverage is below the paper's for every variant, for two reasons seen in the
   maps. Sessions end early when every frontier is unreachable for the stall timeout; in
-  bench31/13 (all four variants) the explorer scores the frontiers left unreachable from a
-  doorway and ends, while a fresh explorer given the same SLAM map and pose reaches every
-  one of them: the cause is in the explorer's state, not yet found. And wrong
+  bench31/13 the explorer scores the frontiers left unreachable from a doorway and ends,
+  while a fresh explorer given the same SLAM map and pose reaches every one of them; replaying
+  the logged map, pose and tracking state through the explorer shows why in the orient
+  session: the bump detector had marked a virtual obstacle 25 cm ahead in the doorway, which
+  closes it for good (marks never expire). And wrong
   registrations on turns in long corridors still rotate parts of the map in the largest
   flats, which hides frontiers behind ghost walls; the drift-aware columns (aligned coverage,
   IoU) show where.

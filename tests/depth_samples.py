@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from replay.geometry import se2_to_matrix
 from replay.camera import PinholeCamera
 from replay.log import LogWriter, Pose
 
@@ -35,9 +36,7 @@ def walk_log(path: Path, scene_id: str = "bench31/03", frames: int = 12, seed: i
                 log.write("/camera/depth/image_raw", d, t)
             log.write("/camera/color/camera_info", cam, t)
             x, y, yaw = w.pose
-            m = np.eye(4)
-            m[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
-            m[:3, 3] = [x, y, 0.0]
+            m = se2_to_matrix(x, y, yaw)
             log.write("/ground_truth/pose", Pose(m, "world"), t)
             a = Action.FORWARD if rng.random() < 0.6 else turn
             if not w.step(a):

@@ -12,7 +12,8 @@ from hypothesis.extra import numpy as hnp
 from log_samples import CAMERA, sample_values, write_sample
 from replay.grid import OccupancyGrid
 from replay.log import LogReader, typestore
-from replay.log.messages import from_ros, image_cdr, image_encoding, msgtype_of, to_ros
+from replay.log.fastcdr import image_cdr
+from replay.log.messages import from_ros, image_encoding, msgtype_of, to_ros
 
 
 def roundtrip(value: object, msgtype: str | None = None) -> object:

@@ -11,7 +11,6 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
@@ -19,6 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from replay.geometry import se2_to_matrix
 from replay.camera import PinholeCamera  # noqa: E402
 from replay.log import LogWriter, Pose  # noqa: E402
 
@@ -45,9 +45,7 @@ def record_walk(scene_id: str, path: Path, frames: int = 400, seed: int = 0,
             log.write("/camera/depth/image_raw", depth, t)
             log.write("/camera/color/camera_info", cam, t)
             x, y, yaw = w.pose
-            m = np.eye(4)
-            m[:2, :2] = [[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]]
-            m[:3, 3] = [x, y, 0.0]
+            m = se2_to_matrix(x, y, yaw)
             log.write("/ground_truth/pose", Pose(m, "world"), t)
             if burst > 0:
                 w.step(turn)

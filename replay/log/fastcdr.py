@@ -19,7 +19,7 @@ import numpy as np
 from replay.camera import PinholeCamera
 from replay.geometry import quaternion_from_matrix
 from replay.log import types as T
-from replay.log.messages import Odometry, Pose, Transform, image_cdr
+from replay.log.messages import _IMAGE_ENCODINGS, Odometry, Pose, Transform, image_encoding
 
 _HEADER = b"\x00\x01\x00\x00"
 _ZEROS36 = struct.pack("<36d", *([0.0] * 36))
@@ -60,6 +60,19 @@ def _pose(buf: _Buf, matrix: np.ndarray) -> None:
     M = np.asarray(matrix, dtype=float)
     qx, qy, qz, qw = quaternion_from_matrix(M[:3, :3])
     buf.f64(float(M[0, 3]), float(M[1, 3]), float(M[2, 3]), qx, qy, qz, qw)
+
+
+def image_cdr(image: np.ndarray, stamp_ns: int, frame_id: str) -> bytes:
+    """sensor_msgs/msg/Image as ``encode_image`` makes it, in one copy of the pixels."""
+    enc = image_encoding(image)
+    a = np.ascontiguousarray(image, dtype=_IMAGE_ENCODINGS[enc][0])
+    buf = _Buf()
+    buf.stamp(stamp_ns, frame_id)
+    buf.u32(a.shape[0], a.shape[1])
+    buf.string(enc)
+    buf.b += b"\0"                          # is_bigendian
+    buf.u32(a.strides[0], a.nbytes)
+    return bytes(buf.b) + a.tobytes()
 
 
 def tf_cdr(transforms: list[Transform], stamp_ns: int, frame_id: str) -> bytes:

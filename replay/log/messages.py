@@ -8,8 +8,6 @@ consumed live is what replay decodes.
 
 from __future__ import annotations
 
-import struct
-
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -163,34 +161,6 @@ def encode_image(image: np.ndarray, stamp_ns: int, frame_id: str) -> Any:
     h, w = a.shape[:2]
     return _m()[T.IMAGE](header=_header(stamp_ns, frame_id), height=h, width=w, encoding=enc,
                          is_bigendian=0, step=a.strides[0], data=a.reshape(-1).view(np.uint8))
-
-
-def image_cdr(image: np.ndarray, stamp_ns: int, frame_id: str) -> bytes:
-    """The CDR bytes (little-endian, with encapsulation header) of the Image :func:`encode_image` makes.
-
-    Byte for byte what the typestore's serializer writes for that message (tested), in
-    one copy of the pixels: images are most of a log's bytes, and this is the recorder's
-    hot path.
-    """
-    enc = image_encoding(image)
-    dtype, _ = _IMAGE_ENCODINGS[enc]
-    a = np.ascontiguousarray(image, dtype=dtype)
-    h, w = a.shape[:2]
-    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    fid = frame_id.encode() + b"\0"
-    head = bytearray(b"\x00\x01\x00\x00")
-    head += struct.pack("<iII", sec, nsec, len(fid)) + fid
-
-    def align4() -> None:
-        head.extend(b"\0" * (-(len(head) - 4) % 4))
-
-    align4()
-    e = enc.encode() + b"\0"
-    head += struct.pack("<III", h, w, len(e)) + e
-    head += b"\0"                                   # is_bigendian
-    align4()
-    head += struct.pack("<II", a.strides[0], a.nbytes)
-    return bytes(head) + a.tobytes()
 
 
 def encode_camera_info(cam: PinholeCamera, stamp_ns: int, frame_id: str) -> Any:

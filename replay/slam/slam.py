@@ -25,7 +25,7 @@ from replay.slam.errors import SlamError
 from replay.slam.frames import validate_frame
 from replay.slam.graph import Edge, PoseGraph
 from replay.slam.mapping import GlobalGrid, Scan, ScanBuilder
-from replay.slam.odometry import Odometry, Registration, make_rgbd, pin_threads, planar_constraint, weakest_direction
+from replay.slam.odometry import Odometry, Registration, make_rgbd, pin_threads, weakest_direction
 
 # standard deviations of graph edges (m, rad): odometry per keyframe step, loops, resets
 _ODOM_SIGMA = (0.02, math.radians(1.0))
@@ -255,16 +255,17 @@ class Slam:
     def _guess(self) -> np.ndarray:
         return self._T_ref_cur @ self._velocity
 
-    def _methods(self, depth: np.ndarray, step: int) -> tuple[str, str]:
-        """(method, fallback) for tracking against a view with this depth image."""
+    def _methods(self, depth: np.ndarray, step: int) -> tuple[str, str, float, tuple[float, float]]:
+        """(method, fallback) for tracking against a view with this depth image, with the view's
+        planar constraint and its weakest direction (:func:`weakest_direction`)."""
         c = self.cfg
         method, fallback = c.odom_strategy, c.odom_fallback_strategy
-        if method == "point_to_plane" and fallback != "none" and planar_constraint(
-                depth, self.camera, self.odom.T_bc, c.odom_depth_max, step) < c.odom_min_planar_constraint:
+        lam, u = weakest_direction(depth, self.camera, self.odom.T_bc, c.odom_depth_max, step)
+        if method == "point_to_plane" and fallback != "none" and lam < c.odom_min_planar_constraint:
             # point-to-plane would slide along the walls here, unnoticed: it may not even be the fallback
             method = c.odom_degenerate_strategy
             fallback = "hybrid" if method != "hybrid" else "intensity"
-        return method, fallback
+        return method, fallback, lam, u
 
     def _track(self, cur, depth: np.ndarray, depth_ok: bool) -> Registration:
         guess = self._guess()
@@ -274,7 +275,7 @@ class Slam:
         method, fallback = kf.method, kf.fallback
         if method == "point_to_plane" and fallback != "none":
             # the keyframe was well constrained, but the view may have turned degenerate since
-            # (driving into a corridor): then even standing still fits, and the estimate stalls
+            # (driving into a corridor), where even standing still fits and the estimate stalls:
             # then the degenerate strategy leads, and point-to-plane, which still gets turns
             # right there, is its fallback
             if self._methods(depth, self._coarse_step)[0] != method:
@@ -382,13 +383,11 @@ class Slam:
         return True
 
     def _add_keyframe(self, t_ns: int, cur, rgb, depth, pose: np.ndarray, edge: Edge | None) -> None:
-        method, fallback = self._methods(depth, 2)
-        free_dir = None
         c = self.cfg
-        if c.odom_degenerate_motion_prior:
-            lam, u = weakest_direction(depth, self.camera, self.odom.T_bc, c.odom_depth_max, 2)
-            if lam < c.odom_min_planar_constraint and u != (0.0, 0.0):
-                free_dir = u
+        method, fallback, lam, u = self._methods(depth, 2)
+        free_dir = None
+        if c.odom_degenerate_motion_prior and lam < c.odom_min_planar_constraint and u != (0.0, 0.0):
+            free_dir = u
         kf = _Keyframe(len(self.keyframes), int(t_ns), cur, rgb, depth, self.scans.build(depth), self._path_m,
                        method, fallback, free_dir)
         self.keyframes.append(kf)

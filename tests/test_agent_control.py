@@ -41,6 +41,17 @@ def test_no_bump_while_moving_turning_or_lost():
         assert b.step(k * DT, Action.FORWARD, (0.0, 0.0, 0.0), tracking_ok=False) is None
 
 
+def test_a_bump_mark_is_forgotten_after_its_lifetime():
+    b = BumpDetector(window=1.0, min_motion=0.05, ahead=0.25, ttl=20.0)
+    for k in range(11):
+        b.step(round(k * DT, 6), Action.FORWARD, (1.0, 2.0, 0.0))
+    assert b.marks == [pytest.approx((1.25, 2.0))]
+    assert not b.expire(20.9)          # made at 1.0 s: still there 19.9 s later
+    assert b.marks
+    assert b.expire(21.0) and b.marks == []
+    assert not b.expire(30.0)          # nothing left to forget
+
+
 def test_a_turn_restarts_the_bump_window():
     b = BumpDetector()
     acts = [Action.FORWARD] * 6 + [Action.LEFT] + [Action.FORWARD] * 6
@@ -145,6 +156,62 @@ def test_bump_mark_appears_and_persists_across_map_updates():
     ex.step(corridor_map(), pose, True, 2.0)   # a fresh SLAM map without the obstacle
     r, c = ex.map.world_to_cell(mx, my)
     assert ex.map.data[r, c] == OCCUPIED
+
+
+def test_bump_mark_leaves_the_exploration_map_after_its_lifetime_without_a_new_slam_map():
+    cfg = variant_explore("bump")
+    cfg.bump_ttl = 5.0
+    ex = Explorer(cfg, follower=FollowerConfig(look_around=False))
+    g, pose = corridor_map(), (1.0, 0.6, 0.0)
+    for k in range(15):
+        ex.step(g, pose, True, round(k * DT, 6))
+    mx, my = ex.bump_marks[0]
+    r, c = ex.map.world_to_cell(mx, my)
+    assert ex.map.data[r, c] == OCCUPIED
+    ex.step(g, pose, True, 6.5)        # same SLAM map object: only the expiry can rebuild
+    assert ex.bump_marks == [] and ex.map.data[r, c] == g.data[r, c] == FREE
+
+
+def doorway_map(width_cells: int) -> OccupancyGrid:
+    """Two rooms, 0.05 m cells, joined by a doorway of ``width_cells`` cells in a wall at
+    x = 2.0 m; the right room is open (unknown) at its far end."""
+    d = np.full((60, 100), UNKNOWN, np.int8)
+    d[2:58, 2:80] = FREE
+    d[0:2, 0:80] = d[58:60, 0:80] = OCCUPIED
+    d[:, 0:2] = OCCUPIED
+    d[2:58, 40:42] = OCCUPIED
+    lo = 30 - width_cells // 2
+    d[lo:lo + width_cells, 40:42] = FREE
+    return OccupancyGrid(d, 0.05, (0.0, 0.0))
+
+
+def _clearance(grid: OccupancyGrid, path) -> float:
+    """Least distance from the path's segments (sampled every 1 cm) to an occupied cell centre."""
+    rows, cols = np.nonzero(grid.data == OCCUPIED)
+    obs = np.c_[grid.origin[0] + (cols + 0.5) * grid.resolution, grid.origin[1] + (rows + 0.5) * grid.resolution]
+    best = math.inf
+    for (x0, y0), (x1, y1) in zip(path, path[1:]):
+        n = max(2, int(math.hypot(x1 - x0, y1 - y0) / 0.01))
+        pts = np.c_[np.linspace(x0, x1, n), np.linspace(y0, y1, n)]
+        best = min(best, float(np.sqrt(((pts[:, None, :] - obs[None]) ** 2).sum(-1)).min()))
+    return best
+
+
+def test_paths_keep_the_clearance_margin_where_there_is_room_and_use_narrow_doorways_anyway():
+    pcfg = PlannerConfig()
+    start, goal = (1.0, 0.5), (3.5, 2.6)   # the straight line would graze the door frame
+    wide, narrow = doorway_map(16), doorway_map(9)   # 0.8 m and 0.45 m doorways
+    for grid, least in [(wide, pcfg.robot_radius + pcfg.clearance), (narrow, pcfg.robot_radius)]:
+        ex = Explorer(variant_explore("base"), pcfg, FollowerConfig(look_around=False), TURN)
+        ex.step(grid, (*start, 0.0), True, 0.0)
+        plan = ex._plan_to((*start, 0.0), goal)
+        assert plan.ok
+        # the margin is kept where it fits; a doorway too narrow for it is still used, at the
+        # body's own clearance (cell quantisation costs at most half a cell)
+        assert _clearance(grid, plan.points) >= least - grid.resolution / 2
+    ex = Explorer(variant_explore("base"), PlannerConfig(clearance=0.0), FollowerConfig(look_around=False), TURN)
+    ex.step(wide, (*start, 0.0), True, 0.0)
+    assert _clearance(wide, ex._plan_to((*start, 0.0), goal).points) < pcfg.robot_radius + pcfg.clearance - 0.025
 
 
 def test_explorer_is_deterministic():

@@ -201,3 +201,19 @@ def test_turning_in_front_of_a_plain_wall_is_tracked_with_the_degenerate_motion_
             assert lost == 0 and dyaw < 2.0 and dist < 0.05
         else:
             assert lost > 20   # what the prior is for: without it the whole turn is lost
+
+
+def test_turning_back_and_forth_at_a_slanted_plain_wall_is_tracked_by_the_last_resort_strategy():
+    # bench31/08, 0.45 m from a wall seen at a slant (a pose a closed-loop session reached):
+    # point-to-plane slides along the wall and intensity finds too little texture on a
+    # 3° turn, hybrid holds.  Losing track here made the recovery turn and the path
+    # follower undo each other for 30 s, frame after frame.
+    from recorder.sim.suites import load_scene
+
+    with World(load_scene("bench31/08"), CAMERA) as w:
+        assert w.set_pose(5.2419, 2.0400, math.radians(24.12))
+        slam = Slam(SlamConfig(), SLAM_CAMERA)
+        start, outs = _run(w, slam, [Action.RIGHT, Action.LEFT] * 10 + [None])
+        assert [o.tracking for o in outs].count(Tracking.LOST) == 0
+        dist, dyaw = _error(w, start, outs[-1])
+        assert dist < 0.03 and dyaw < 1.0

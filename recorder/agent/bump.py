@@ -19,15 +19,31 @@ class BumpDetector:
         window: how long forward must have been commanded without motion (s).
         min_motion: SLAM displacement below this over the window is a bump (m).
         ahead: distance from the robot's centre to the marked point (m); just past the body.
+        ttl: a mark is forgotten this long after it was made (s); ``inf`` keeps marks for the
+            whole session.  A bump is weak evidence of where the obstacle is (the body may have
+            caught a door frame beside the marked point), so a mark that closes a doorway
+            must not close it for good; a real obstacle is simply bumped into again.
     """
 
-    def __init__(self, window: float = 1.0, min_motion: float = 0.05, ahead: float = 0.25):
+    def __init__(self, window: float = 1.0, min_motion: float = 0.05, ahead: float = 0.25,
+                 ttl: float = math.inf):
         self.window = float(window)
         self.min_motion = float(min_motion)
         self.ahead = float(ahead)
-        self.marks: list[tuple[float, float]] = []   # world (x, y), kept for the whole session
+        self.ttl = float(ttl)
+        self.marks: list[tuple[float, float]] = []   # world (x, y), oldest first
+        self._made: list[float] = []                  # when each mark was made (s)
         self._hist: deque[tuple[float, float, float]] = deque()  # (t, x, y) since forward began
         self._prev: tuple[float, float, float] | None = None
+
+    def expire(self, t: float) -> bool:
+        """Forget the marks older than ``ttl`` at time ``t``; returns whether any went."""
+        n = 0
+        while n < len(self._made) and t - self._made[n] >= self.ttl - 1e-9:
+            n += 1
+        if n:
+            del self.marks[:n], self._made[:n]
+        return n > 0
 
     def reset(self) -> None:
         """Forget the motion history (marks are kept)."""
@@ -63,6 +79,7 @@ class BumpDetector:
             return None
         mark = (x + self.ahead * math.cos(yaw), y + self.ahead * math.sin(yaw))
         self.marks.append(mark)
+        self._made.append(t)
         self._hist.clear()
         self._hist.append((t, x, y))  # the next bump needs another full window
         return mark

@@ -32,6 +32,8 @@ class ExploreConfig:
                                    range=(0.0, None))
     bump_ahead: float = param(0.25, "bump: the marked point lies this far ahead of the robot's centre (m)",
                               range=(0.0, 2.0))
+    bump_ttl: float = param(20.0, "bump: a mark is forgotten this long after it was made (s)",
+                            range=(0.1, None))
     blacklist_radius: float = param(0.25, "frontiers whose centroid is this close to a blacklisted goal "
                                     "are skipped (m; explore_lite: 5 cells)", range=(0.0, None))
 
@@ -44,7 +46,10 @@ class PlannerConfig:
     frequency: float = param(5.0, "replanning rate (Hz)", range=(0.01, 100.0))
     unknown_cost: float = param(2.0, "cost multiplier for travelling through unknown cells",
                                 range=(1.0, None))
-    robot_radius: float = param(0.2, "obstacles are inflated by this radius (m)", range=(0.0, 2.0))
+    robot_radius: float = param(0.2, "the body's radius: obstacles are inflated by it (m)",
+                                range=(0.0, 2.0))
+    clearance: float = param(0.05, "extra distance kept from obstacles beyond robot_radius (m)",
+                             range=(0.0, 1.0))
     heuristic_weight: float = param(0.98, "Theta* heuristic = this × grid distance to goal; "
                                     "1 is fastest, 1/1.0824 never overestimates a straight line",
                                     range=(0.5, 1.0))

@@ -54,7 +54,8 @@ class Explorer:
         self.pcfg = planner or PlannerConfig()
         self.planner = make_planner(self.pcfg)
         self.follower = PathFollower(follower, turn_rate)
-        self.bump = BumpDetector(self.cfg.bump_window, self.cfg.bump_min_motion, self.cfg.bump_ahead)
+        self.bump = BumpDetector(self.cfg.bump_window, self.cfg.bump_min_motion, self.cfg.bump_ahead,
+                                 self.cfg.bump_ttl)
         self.goal: tuple[float, float] | None = None
         self.frontiers: list[ScoredFrontier] = []
         self.path: list[tuple[float, float]] = []
@@ -64,7 +65,7 @@ class Explorer:
         self.finished = False
         self.stalled_since: float | None = None
         self._raw: OccupancyGrid | None = None
-        self._pmap: PlanningMap | None = None
+        self._pmaps: list[PlanningMap | None] = []
         self._last_action = Action.STAY
         self._next_eval = -math.inf
         self._next_plan = -math.inf
@@ -95,8 +96,10 @@ class Explorer:
             The action for the next control interval.
         """
         dirty = False
-        if self.cfg.bump and self.bump.step(t, self._last_action, pose, tracking_ok) is not None:
-            dirty = True
+        if self.cfg.bump:
+            dirty = self.bump.expire(t)
+            if self.bump.step(t, self._last_action, pose, tracking_ok) is not None:
+                dirty = True
         if grid is not None and (grid is not self._raw or dirty):
             self._raw = grid
             self._rebuild()
@@ -119,25 +122,42 @@ class Explorer:
         if self.cfg.bump and self.bump.marks:
             g = stamp_occupied(g, self.bump.marks)
         self.map = expand(g) if self.cfg.expand else g
-        self._pmap = PlanningMap(self.map, self._inflation(), self.pcfg.unknown_cost)
+        # one planning map per clearance band, widest first; the tighter ones are built
+        # only when a goal needs them
+        self._pmaps = [None] * len(self._inflations())
 
-    def _inflation(self) -> float:
-        """Planning clearance from obstacles: the robot's radius, less what ``expand`` already
-        grew them by (one cell of the pooled map), so the two do not add up and close doorways."""
+    def _inflations(self) -> list[float]:
+        """Planning clearances from obstacles, tried in this order: the robot's radius plus
+        ``clearance``, then the radius alone.  Each is less what ``expand`` already grew the
+        obstacles by (one cell of the pooled map), so the two do not add up.  Without the
+        margin an any-angle path grazes the inflated corner of a door frame, and a few
+        centimetres of SLAM error put the body against it; with it alone, a doorway that a
+        noisy wall narrows in the SLAM map closes."""
         grown = self.map.resolution if self.cfg.expand else 0.0
-        return max(0.0, self.pcfg.robot_radius - grown)
+        tight = max(0.0, self.pcfg.robot_radius - grown)
+        wide = max(0.0, self.pcfg.robot_radius + self.pcfg.clearance - grown)
+        return [wide, tight] if wide > tight else [tight]
+
+    def _pmap(self, band: int) -> PlanningMap:
+        if self._pmaps[band] is None:
+            self._pmaps[band] = PlanningMap(self.map, self._inflations()[band], self.pcfg.unknown_cost)
+        return self._pmaps[band]
 
     def _blacklisted(self, xy: tuple[float, float]) -> bool:
         r = self.cfg.blacklist_radius
         return any(abs(xy[0] - b[0]) < r and abs(xy[1] - b[1]) < r for b in self.blacklist)
 
     def _plan_to(self, pose, goal) -> Plan:
-        plan = self.planner.plan(self._pmap, pose[:2], goal)
-        if not plan.ok and plan.reason == "start in obstacle":
-            # SLAM put an obstacle under the robot; the footprint cannot be occupied.
-            cleared = clear_disk(self.map, pose[0], pose[1], self.pcfg.robot_radius)
-            self._pmap = PlanningMap(cleared, self._inflation(), self.pcfg.unknown_cost)
-            plan = self.planner.plan(self._pmap, pose[:2], goal)
+        """A path with the widest clearance that has one."""
+        for band in range(len(self._pmaps)):
+            plan = self.planner.plan(self._pmap(band), pose[:2], goal)
+            if not plan.ok and plan.reason == "start in obstacle":
+                # SLAM put an obstacle under the robot; the footprint cannot be occupied.
+                cleared = clear_disk(self.map, pose[0], pose[1], self.pcfg.robot_radius)
+                self._pmaps[band] = PlanningMap(cleared, self._inflations()[band], self.pcfg.unknown_cost)
+                plan = self.planner.plan(self._pmaps[band], pose[:2], goal)
+            if plan.ok:
+                return plan
         return plan
 
     def _evaluate(self, pose, t: float) -> None:

@@ -33,6 +33,7 @@ _LOOP_SIGMA = (0.03, math.radians(1.5))
 _RESET_SIGMA = (1.0, math.radians(30.0))
 # every n-th lost frame also tries appearance (ORB + PnP) against all keyframes
 _APPEARANCE_EVERY = 3
+_STRATEGIES = ("hybrid", "point_to_plane", "intensity")  # the odometry methods (Odom/Strategy)
 
 
 class Tracking(str, Enum):
@@ -316,7 +317,20 @@ class Slam:
         if fallback in ("none", method) or self._plausible(reg, guess, tight=True):
             return reg
         alt = register(guess, fallback)
-        if self._plausible(alt, guess, tight=True) or not self._plausible(reg, guess):
+        if self._plausible(alt, guess, tight=True):
+            return alt
+        if not self._plausible(reg, guess):
+            if self._plausible(alt, guess):
+                return alt
+            # both failed: the remaining strategy is the last resort before a loss.  Near a
+            # plain wall seen at a slant, point-to-plane slides along it and intensity finds
+            # too little texture, while hybrid holds; declaring a loss there instead makes the
+            # recovery turn and the path follower undo each other frame after frame
+            last = next(m for m in _STRATEGIES if m not in (method, fallback))
+            for init in (guess, self._T_ref_cur) if moving else (guess,):
+                res = register(init, last)
+                if self._plausible(res, guess):
+                    return res
             return alt
         if self._plausible(alt, guess):
             # both loosely plausible: the one nearer the motion prior

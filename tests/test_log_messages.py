@@ -12,7 +12,7 @@ from hypothesis.extra import numpy as hnp
 from log_samples import CAMERA, sample_values, write_sample
 from replay.grid import OccupancyGrid
 from replay.log import LogReader, typestore
-from replay.log.fastcdr import image_cdr
+from replay.log.fastcdr import image_cdr, image_from_cdr
 from replay.log.messages import from_ros, image_encoding, msgtype_of, to_ros
 
 
@@ -73,6 +73,36 @@ def test_fast_image_encoder_writes_the_typestores_bytes(img: np.ndarray, stamp_n
     ref = bytes(typestore().serialize_cdr(to_ros(img, "sensor_msgs/msg/Image", stamp_ns, frame_id),
                                           "sensor_msgs/msg/Image"))
     assert image_cdr(img, stamp_ns, frame_id) == ref
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.sampled_from(["rgb8", "32FC1", "16UC1", "mono8"]), st.integers(1, 7), st.integers(1, 7),
+       st.integers(0, 5), st.booleans(), st.integers(0, 2**40), st.text(max_size=7), st.integers(0, 2**32 - 1))
+def test_fast_image_decoder_gives_what_the_typestore_path_gives(encoding, h, w, pad, bigendian, stamp_ns,
+                                                                 frame_id, seed) -> None:
+    # replay reads every image through the direct decoder: padded rows and big-endian
+    # pixels, which other tools may write, must come out as rosbags + decode_image give them
+    from replay.log.messages import _IMAGE_ENCODINGS, _header, _m
+
+    dtype, ch = _IMAGE_ENCODINGS[encoding]
+    step = w * ch * dtype.itemsize + pad
+    data = np.random.default_rng(seed).integers(0, 256, h * step, dtype=np.uint8)
+    msg = _m()["sensor_msgs/msg/Image"](header=_header(stamp_ns, frame_id), height=h, width=w,
+                                         encoding=encoding, is_bigendian=int(bigendian), step=step, data=data)
+    store = typestore()
+    raw = bytes(store.serialize_cdr(msg, "sensor_msgs/msg/Image"))
+    ref = from_ros(store.deserialize_cdr(raw, "sensor_msgs/msg/Image"), "sensor_msgs/msg/Image")
+    got = image_from_cdr(raw)
+    assert got.dtype == ref.dtype and got.shape == ref.shape
+    assert got.tobytes() == ref.tobytes()
+
+
+def test_fast_image_decoder_refuses_every_truncation() -> None:
+    raw = image_cdr(np.arange(12, dtype=np.uint16).reshape(3, 4), 5, "camera")
+    image_from_cdr(raw)
+    for n in range(len(raw)):
+        with pytest.raises(ValueError):
+            image_from_cdr(raw[:n])
 
 
 def test_image_encodings_follow_ros_names() -> None:

@@ -1,4 +1,4 @@
-"""Direct CDR encoders for the messages the recorder writes every tick.
+"""Direct CDR encoders for the messages the recorder writes every tick, and an image decoder.
 
 The generic path builds rosbags message objects and serializes them (50–90 µs for a
 tf or odometry message, 75 µs for an image); these write the same bytes straight
@@ -7,6 +7,10 @@ produces byte for byte what ``typestore().serialize_cdr(to_ros(value, ...))`` gi
 the tests compare them on random values.  ROS 2 CDR, little-endian: a 4-byte
 encapsulation header, then every primitive aligned to its size counted from the end
 of that header; strings are a uint32 length (with the NUL) and the bytes with a NUL.
+
+Reading goes the other way only for images, the bulk of every replay: rosbags builds a
+message object (about 70 µs an image here); :func:`image_from_cdr` gives the array that
+``from_ros(deserialize_cdr(...))`` gives, straight from the bytes.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ import numpy as np
 from replay.camera import PinholeCamera
 from replay.geometry import quaternion_from_matrix
 from replay.log import types as T
-from replay.log.messages import _IMAGE_ENCODINGS, Odometry, Pose, Transform, image_encoding
+from replay.log.messages import _IMAGE_ENCODINGS, Odometry, Pose, Transform, image_array, image_encoding
 
 _HEADER = b"\x00\x01\x00\x00"
 _ZEROS36 = struct.pack("<36d", *([0.0] * 36))
@@ -140,3 +144,45 @@ def fast_cdr(value: Any, msgtype: str, stamp_ns: int, frame_id: str) -> bytes | 
     if entry[0] is list and not all(isinstance(v, Transform) for v in value):
         return None
     return entry[1](value, stamp_ns, frame_id)
+
+
+def image_from_cdr(data: bytes | memoryview) -> np.ndarray:
+    """The array of a sensor_msgs/msg/Image's CDR bytes, as ``decode_image`` gives it.
+
+    Raises:
+        ValueError: bytes that are not a little-endian CDR image (truncated, wrong lengths).
+        LogError: an encoding without a codec.
+    """
+    mv = memoryview(data)
+    n = len(mv)
+    if n < 4 or bytes(mv[:4]) != _HEADER:
+        raise ValueError("not little-endian CDR")
+    u32 = struct.Struct("<I").unpack_from
+
+    def need(off: int, k: int) -> None:
+        if off + k > n:
+            raise ValueError("truncated image message")
+
+    off = 4 + 8                                   # stamp: sec, nanosec
+    need(off, 4)
+    (k,) = u32(mv, off)
+    off += 4 + k                                  # frame_id
+    off += -(off - 4) % 4
+    need(off, 12)
+    height, width, k = struct.unpack_from("<3I", mv, off)
+    off += 12
+    need(off, k + 1)
+    if k == 0 or mv[off + k - 1] != 0:
+        raise ValueError("bad encoding string")
+    encoding = bytes(mv[off:off + k - 1]).decode()
+    off += k
+    bigendian = mv[off]
+    off += 1
+    off += -(off - 4) % 4
+    need(off, 8)
+    step, k = struct.unpack_from("<2I", mv, off)
+    off += 8
+    need(off, k)
+    if k < height * step:
+        raise ValueError("image data shorter than height x step")
+    return image_array(encoding, bigendian, height, width, step, np.frombuffer(mv, np.uint8, k, off))

@@ -261,15 +261,21 @@ def encode_status(st: SlamStatus, stamp_ns: int, frame_id: str) -> Any:
 # --- decoders: ROS message → value -------------------------------------------------
 
 def decode_image(msg: Any) -> np.ndarray:
-    if msg.encoding not in _IMAGE_ENCODINGS:
-        raise LogError(f"unsupported image encoding {msg.encoding!r}")
-    dtype, ch = _IMAGE_ENCODINGS[msg.encoding]
-    if msg.is_bigendian:
+    return image_array(msg.encoding, msg.is_bigendian, msg.height, msg.width, msg.step,
+                       np.asarray(msg.data, dtype=np.uint8))
+
+
+def image_array(encoding: str, is_bigendian: int, height: int, width: int, step: int,
+                raw: np.ndarray) -> np.ndarray:
+    """The pixels of a sensor_msgs/Image's fields as a native-endian (H, W[, C]) array."""
+    if encoding not in _IMAGE_ENCODINGS:
+        raise LogError(f"unsupported image encoding {encoding!r}")
+    dtype, ch = _IMAGE_ENCODINGS[encoding]
+    if is_bigendian:
         dtype = dtype.newbyteorder(">")
-    raw = np.asarray(msg.data, dtype=np.uint8)
-    rows = raw[: msg.height * msg.step].reshape(msg.height, msg.step)[:, : msg.width * ch * dtype.itemsize]
+    rows = raw[: height * step].reshape(height, step)[:, : width * ch * dtype.itemsize]
     a = np.ascontiguousarray(rows).view(dtype).astype(dtype.newbyteorder("="), copy=False)
-    return a.reshape((msg.height, msg.width, ch) if ch > 1 else (msg.height, msg.width))
+    return a.reshape((height, width, ch) if ch > 1 else (height, width))
 
 
 def decode_camera_info(msg: Any) -> PinholeCamera:

@@ -28,6 +28,7 @@ from replay.camera import PinholeCamera
 from replay.log import types as T
 from replay.log.errors import (CorruptLogError, IncompleteLogWarning, LogError, MissingTopicsError,
                                NotMcapError, ProfileError)
+from replay.log.fastcdr import image_from_cdr
 from replay.log.messages import from_ros
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -359,9 +360,12 @@ class LogReader:
                 value: Any = msg.data
             else:
                 try:
-                    value = store.deserialize_cdr(msg.data, msgtype)
-                    if decode == "value":  # a codec meets the damage too (a grid of width 0)
-                        value = from_ros(value, msgtype)
+                    if decode == "value" and msgtype == T.IMAGE:
+                        value = image_from_cdr(msg.data)
+                    else:
+                        value = store.deserialize_cdr(msg.data, msgtype)
+                        if decode == "value":  # a codec meets the damage too (a grid of width 0)
+                            value = from_ros(value, msgtype)
                 except Exception as err:  # rosbags raises bare errors on bad bytes
                     raise CorruptLogError(f"{self.path}: a {msgtype} message on {ch.topic} at "
                                           f"{msg.log_time} ns does not decode") from err

@@ -41,10 +41,10 @@ def validate_frame(rgb: np.ndarray, depth: np.ndarray | None, camera: PinholeCam
                         f"{getattr(depth, 'shape', type(depth).__name__)}")
     if depth.dtype == np.uint16:
         # millimetres: always finite and >= 0, 0 already means missing
-        return np.ascontiguousarray(rgb), depth.astype(np.float32) * np.float32(1e-3)
-    if depth.dtype in (np.float32, np.float64):
-        d = depth.astype(np.float32)
-    else:
+        return np.ascontiguousarray(rgb), np.multiply(depth, np.float32(1e-3), dtype=np.float32)
+    if depth.dtype not in (np.float32, np.float64):
         raise SlamError(f"depth must be float32/float64 metres or uint16 millimetres, got {depth.dtype}")
-    d = np.where(np.isfinite(d) & (d > 0), d, np.float32(0.0)).astype(np.float32)
+    d = depth.astype(np.float32, copy=False)
+    # NaN fails both tests, so this keeps exactly the finite positive values
+    d = np.where((d > 0) & (d < np.inf), d, np.float32(0.0)).astype(np.float32, copy=False)
     return np.ascontiguousarray(rgb), d

@@ -90,6 +90,19 @@ def _planar_delta(T: np.ndarray) -> tuple[float, float]:
     return math.hypot(x, y), abs(yaw)
 
 
+def _delta_between(A: np.ndarray, B: np.ndarray) -> tuple[float, float]:
+    """``_planar_delta(inv(A) @ B)`` for planar transforms, in closed form.
+
+    The tests a step makes on motions (plausibility, keyframe distances, loop and
+    relocalisation gates) call this a few dozen times a frame; a 4×4 LU inverse
+    each time cost more than the rest of the test.
+    """
+    ca, sa, cb, sb = float(A[0, 0]), float(A[1, 0]), float(B[0, 0]), float(B[1, 0])
+    ex, ey = float(B[0, 3] - A[0, 3]), float(B[1, 3] - A[1, 3])
+    return (math.hypot(ca * ex + sa * ey, ca * ey - sa * ex),
+            abs(math.atan2(ca * sb - sa * cb, ca * cb + sa * sb)))
+
+
 class Slam:
     """RGB-D visual SLAM (a Python stand-in for RTAB-Map).
 
@@ -175,7 +188,7 @@ class Slam:
                 self._grid_poses.append(new)
                 continue
             old = self._grid_poses[kf.id]
-            dt, dr = _planar_delta(np.linalg.inv(old) @ new)
+            dt, dr = _delta_between(old, new)
             if dt > 0.5 * self.cfg.grid_cell_size or dr > math.radians(0.3):
                 self.grid.add(kf.scan, old, -1)
                 self.grid.add(kf.scan, new, +1)
@@ -346,7 +359,7 @@ class Slam:
         """
         scale_t = max(self.cfg.odom_max_translation, 1e-9)
         scale_r = max(math.radians(self.cfg.odom_max_rotation), 1e-9)
-        devs = [_planar_delta(np.linalg.inv(prior) @ reg.T) for prior in (guess, self._T_ref_cur)]
+        devs = [_delta_between(prior, reg.T) for prior in (guess, self._T_ref_cur)]
         return min(devs, key=lambda d: d[0] / scale_t + d[1] / scale_r)
 
     def _plausible(self, reg: Registration, guess: np.ndarray, tight: bool = False) -> bool:
@@ -357,7 +370,7 @@ class Slam:
         if reg.inlier_rmse > c.odom_max_rmse or reg.out_of_plane > c.odom_max_out_of_plane:
             return False
         # the robot's own limits: a velocity built from a few bad estimates must not carry on
-        step_t, step_r = _planar_delta(np.linalg.inv(self._T_ref_cur) @ reg.T)
+        step_t, step_r = _delta_between(self._T_ref_cur, reg.T)
         period = max(self._t_ns - self._prev_t_ns, 0) * 1e-9
         if step_t > 0.02 + c.odom_max_speed * period or \
                 step_r > math.radians(2.0 + c.odom_max_turn_rate * period):
@@ -453,9 +466,9 @@ class Slam:
         tried: set[int] = set()
         near = []
         for kf in self.keyframes:
-            d = np.linalg.inv(self.graph.poses[kf.id]) @ last
-            dt, dr = _planar_delta(d)
+            dt, dr = _delta_between(self.graph.poses[kf.id], last)
             if dt <= c.reloc_radius:
+                d = np.linalg.inv(self.graph.poses[kf.id]) @ last
                 # the robot may have turned while lost: beyond 30° hope for the keyframe's own heading
                 guess = d if dr <= math.radians(30.0) else se2_to_matrix(d[0, 3], d[1, 3], 0.0)
                 near.append((dt + 0.5 * dr, kf.id, guess))
@@ -494,7 +507,7 @@ class Slam:
         # the robot cannot have gone far while lost: a symmetric corridor seen the other way
         # round registers well too
         pose = self.graph.poses[kid] @ reg.T
-        jump, turn = _planar_delta(np.linalg.inv(self._pose) @ pose)
+        jump, turn = _delta_between(self._pose, pose)
         lost_s = (self._t_ns - self._lost_since_ns) * 1e-9
         if jump > 0.05 + self.cfg.reloc_max_speed * lost_s or \
                 turn > math.radians(10.0 + self.cfg.reloc_max_turn_rate * lost_s):
@@ -515,20 +528,20 @@ class Slam:
         P = self.graph.poses
         best = None
         for kf in self.keyframes[: max(0, new.id - c.proximity_min_age + 1)]:
-            d = np.linalg.inv(P[kf.id]) @ P[new.id]
-            dt, dr = _planar_delta(d)
+            dt, dr = _delta_between(P[kf.id], P[new.id])
             if dt <= c.proximity_max_distance and dr <= math.radians(c.proximity_angle):
                 score = dt + 0.5 * dr
                 if best is None or score < best[0]:
-                    best = (score, kf.id, d)
+                    best = (score, kf.id)
         if best is None:
             return
-        _, kid, guess = best
+        _, kid = best
+        guess = np.linalg.inv(P[kid]) @ P[new.id]
         reg = self._verify(new.rgbd, self.keyframes[kid], guess)
         if reg is None:
             return
         travelled = new.path_m - self.keyframes[kid].path_m
-        ct, cr = _planar_delta(np.linalg.inv(guess) @ reg.T)
+        ct, cr = _delta_between(guess, reg.T)
         if ct > 0.05 + c.loop_max_correction * travelled or cr > math.radians(5.0) + 0.02 * travelled:
             return
         # registered the other way round, a true loop gives the inverse transform

@@ -182,6 +182,57 @@ def test_crc_failure_of_an_intact_zstd_chunk_is_reported(tmp_path: Path) -> None
     corrupt_a_chunk(full, bad)
     with LogReader(bad) as log, pytest.raises(CorruptLogError, match="CRC"):
         log.scan()
+    with LogReader(bad) as log, pytest.raises(CorruptLogError, match="CRC"):
+        list(log.messages())
+
+
+def _mcap_messages(path: Path, topics, start, end) -> list[tuple[str, int, bytes]]:
+    from mcap.reader import SeekingReader
+    with open(path, "rb") as f:
+        tp = [topics] if isinstance(topics, str) else topics
+        return [(ch.topic, m.log_time, bytes(m.data))
+                for _, ch, m in SeekingReader(f).iter_messages(topics=tp, starting_at=start, ending_before=end)]
+
+
+def _ours(path: Path, topics, start, end) -> list[tuple[str, int, bytes]]:
+    with LogReader(path) as log:
+        return [(m.topic, m.log_time_ns, bytes(m.value))
+                for m in log.messages(topics, start_ns=start, end_ns=end, decode="raw")]
+
+
+def test_reader_yields_what_the_mcap_reader_yields_for_every_filter(tmp_path: Path) -> None:
+    # the reader parses the recorder's sequential chunks itself: same messages, same order
+    path = tmp_path / "s.mcap"
+    write_sample(path, frames=40)
+    with LogReader(path) as log:
+        assert len(log._summary.chunk_indexes) >= 3
+        topics = sorted(log.topics)
+    for sel, start, end in [(None, None, None), ([IMAGE, topics[0]], None, None), (None, 1_050_000_000, 2_300_000_000),
+                            (IMAGE, 2_000_000_000, None), (topics[-1], None, 1_000_000_000), (None, 5, 5)]:
+        ref = _mcap_messages(path, sel, start, end)
+        assert _ours(path, sel, start, end) == ref
+    assert len(_ours(path, None, None, None)) > 40
+
+
+def test_chunks_from_other_writers_come_out_in_log_time_order(tmp_path: Path) -> None:
+    def write(path: Path, times: list[int], chunk_size: int) -> None:
+        with open(path, "wb") as f:
+            w = McapWriter(f, chunk_size=chunk_size)
+            w.start(profile="ros2", library="another tool")
+            sid = w.register_schema("std_msgs/msg/String", "ros2msg", b"string data")
+            cid = w.register_channel("/chatter", "cdr", sid)
+            for k, t in enumerate(times):
+                w.add_message(cid, log_time=t, data=bytes([k]) * 9, publish_time=t)
+            w.finish()
+
+    overlapping, unsorted = tmp_path / "overlap.mcap", tmp_path / "unsorted.mcap"
+    write(overlapping, [0, 20, 40, 10, 30, 50, 30], chunk_size=1)   # one chunk per message
+    write(unsorted, [30, 10, 20, 10], chunk_size=1 << 20)           # one chunk, out of order
+    for path in (overlapping, unsorted):
+        ours = _ours(path, None, None, None)
+        assert [t for _, t, _ in ours] == sorted(t for _, t, _ in ours)
+        assert ours == _mcap_messages(path, None, None, None)
+        assert _ours(path, None, 10, 31) == _mcap_messages(path, None, 10, 31)
 
 
 def test_log_time_must_not_run_backwards(tmp_path: Path) -> None:

@@ -21,7 +21,7 @@ from typing import Any, BinaryIO, Iterable, Iterator, Literal, NamedTuple
 import zstandard
 from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import SeekingReader
-from mcap.records import Attachment, Channel, Chunk, Footer, Header, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, Chunk, ChunkIndex, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from replay.camera import PinholeCamera
@@ -354,25 +354,30 @@ class LogReader:
         store = T.typestore()
         types: dict[int, str] = {}
 
-        def convert(ch: Channel, msg: Message) -> LogMessage:
+        def convert(ch: Channel, log_time: int, data: bytes) -> LogMessage:
             msgtype = types.get(ch.schema_id, "")
             if decode == "raw":
-                value: Any = msg.data
+                value: Any = data
             else:
                 try:
                     if decode == "value" and msgtype == T.IMAGE:
-                        value = image_from_cdr(msg.data)
+                        value = image_from_cdr(data)
                     else:
-                        value = store.deserialize_cdr(msg.data, msgtype)
+                        value = store.deserialize_cdr(data, msgtype)
                         if decode == "value":  # a codec meets the damage too (a grid of width 0)
                             value = from_ros(value, msgtype)
                 except Exception as err:  # rosbags raises bare errors on bad bytes
                     raise CorruptLogError(f"{self.path}: a {msgtype} message on {ch.topic} at "
-                                          f"{msg.log_time} ns does not decode") from err
-            return LogMessage(ch.topic, msg.log_time, msgtype, value)
+                                          f"{log_time} ns does not decode") from err
+            return LogMessage(ch.topic, log_time, msgtype, value)
 
         if self._summary is not None:
             types.update({sid: s.name for sid, s in self._summary.schemas.items()})
+            chunks = self._sequential_chunks(wanted, start_ns, end_ns)
+            if chunks is not None:
+                for ch, log_time, data in self._chunk_messages(chunks, wanted, start_ns, end_ns):
+                    yield convert(ch, log_time, data)
+                return
             self._f.seek(0)
             reader = SeekingReader(self._f, validate_crcs=self.validate_crcs)
             reader._summary = self._summary
@@ -385,7 +390,7 @@ class LogReader:
                 except _PARSE_ERRORS as err:
                     what = "CRC failure" if "crc" in str(err).lower() else "corrupt chunk"
                     raise CorruptLogError(f"{self.path}: {what} while reading messages") from err
-                yield convert(ch, msg)
+                yield convert(ch, msg.log_time, msg.data)
         channels: dict[int, Channel] = {}
         for rec in self.records():
             if isinstance(rec, Message):
@@ -395,12 +400,88 @@ class LogReader:
                 if (start_ns is not None and rec.log_time < start_ns) or \
                         (end_ns is not None and rec.log_time >= end_ns):
                     continue
-                yield convert(ch, rec)
+                yield convert(ch, rec.log_time, rec.data)
             elif isinstance(rec, Channel):
                 self._check_encodings([rec])
                 channels[rec.id] = rec
             elif isinstance(rec, Schema):
                 types[rec.id] = rec.name
+
+    def _sequential_chunks(self, wanted: set[str] | None, start_ns: int | None,
+                           end_ns: int | None) -> list[ChunkIndex] | None:
+        """The chunks to read, in file order, when file order is log-time order; else None.
+
+        That holds when each chunk's messages start no earlier than the previous chunk's
+        end (the recorder writes so: a chunk closes only where log time advances) and
+        the compression is zstd or none.  Then the chunks are read one after another
+        with the records parsed straight from the bytes, which is what
+        :class:`mcap.reader.SeekingReader` yields, without its per-message heap.  Any
+        other file (chunks that overlap in time, lz4) goes through the mcap reader.
+        """
+        s = self._summary
+        chunks = sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset)
+        for a, b in zip(chunks, chunks[1:]):
+            if b.message_start_time < a.message_end_time:
+                return None
+        if any(c.compression not in ("zstd", "") for c in chunks):
+            return None
+        ids = None if wanted is None else {cid for cid, ch in s.channels.items() if ch.topic in wanted}
+        return [c for c in chunks
+                if not (start_ns is not None and c.message_end_time < start_ns)
+                and not (end_ns is not None and c.message_start_time >= end_ns)
+                and (ids is None or not c.message_index_offsets or not ids.isdisjoint(c.message_index_offsets))]
+
+    def _chunk_messages(self, chunks: list[ChunkIndex], wanted: set[str] | None, start_ns: int | None,
+                        end_ns: int | None) -> Iterator[tuple[Channel, int, bytes]]:
+        """(channel, log time, data) of the wanted messages of ``chunks``, in log-time order
+        (a chunk whose own records are out of order is sorted, stably, as mcap does)."""
+        channels = self._summary.channels
+        lo = -1 if start_ns is None else start_ns
+        hi = 1 << 64 if end_ns is None else end_ns
+        unpack_msg = struct.Struct("<HIQQ").unpack_from
+        unpack_u64 = struct.Struct("<Q").unpack_from
+        for ci in chunks:
+            try:
+                self._f.seek(ci.chunk_start_offset)
+                raw = self._f.read(ci.chunk_length)
+                if len(raw) != ci.chunk_length or raw[0] != 0x06:
+                    raise ValueError("chunk index points at no chunk")
+                _, _, usize, crc, clen = struct.unpack_from("<QQQII", raw, 9)
+                off = 41 + clen
+                compression = raw[41:off].decode()
+                (dlen,) = unpack_u64(raw, off)
+                data = raw[off + 8:off + 8 + dlen]
+                if len(data) != dlen:
+                    raise ValueError("truncated chunk")
+                if compression == "zstd":
+                    data = zstandard.decompress(data, usize)
+                if self.validate_crcs and crc != 0 and zlib.crc32(data) != crc:
+                    raise CorruptLogError(f"{self.path}: CRC failure while reading messages")
+                out: list[tuple[int, int, bytes]] = []
+                pos, n, ordered, last = 0, len(data), True, -1
+                while pos < n:
+                    op = data[pos]
+                    (ln,) = unpack_u64(data, pos + 1)
+                    body, pos = pos + 9, pos + 9 + ln
+                    if pos > n:
+                        raise ValueError("truncated record in chunk")
+                    if op != 0x05:          # schemas and channels are in the summary too
+                        continue
+                    cid, _, t, _ = unpack_msg(data, body)
+                    ch = channels[cid]
+                    if (wanted is not None and ch.topic not in wanted) or not lo <= t < hi:
+                        continue
+                    ordered = ordered and t >= last
+                    last = t
+                    out.append((t, cid, data[body + 22:pos]))
+            except CorruptLogError:
+                raise
+            except _PARSE_ERRORS as err:
+                raise CorruptLogError(f"{self.path}: corrupt chunk while reading messages") from err
+            if not ordered:
+                out.sort(key=lambda m: m[0])
+            for t, cid, payload in out:
+                yield channels[cid], t, payload
 
     def first(self, topic: str, decode: Decode = "value") -> Any:
         """The value of the first message on ``topic``.

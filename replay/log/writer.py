@@ -126,6 +126,9 @@ class LogWriter:
         self._mcap.start(profile=T.PROFILE, library=LIBRARY)
         self._bg = _Background()
         self._inflight: Future | None = None   # the last chunk's flush, until it is done
+        # the messages of the current log instant, handed to the writer thread in one call
+        # when time advances (one hand-over per tick instead of one per message)
+        self._batch: list[tuple[int, int, bytes, int]] = []
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, tuple[int, str]] = {}  # topic → (channel id, msgtype)
         self._counts: dict[str, int] = {}
@@ -161,6 +164,7 @@ class LogWriter:
             raise LogError(f"topic {topic!r} is not in the topic table: give its message type")
         if schema is None and msgtype not in T.typestore().types:
             raise LogError(f"unknown message type {msgtype!r}")
+        self._submit_batch()   # records stay in call order
         if msgtype not in self._schemas:
             enc, data = schema or (T.SCHEMA_ENCODING, T.schema_text(msgtype).encode())
             self._schemas[msgtype] = self._bg.call(self._mcap.register_schema, msgtype, enc, data)
@@ -216,6 +220,8 @@ class LogWriter:
         t = int(log_time_ns)
         if t < self._last_ns:
             raise LogError(f"log time runs backwards on {topic}: {t} ns after {self._last_ns} ns")
+        if t != self._last_ns:
+            self._submit_batch()
         # A chunk closes only where log time advances: the messages of one instant (a
         # tick's images and the SLAM outputs computed from them) never straddle two
         # chunks, so a killed recording loses whole ticks, never half of one.
@@ -232,13 +238,23 @@ class LogWriter:
         if self._first_ns is None:
             self._first_ns = t
         self._last_ns = t
-        self._bg.submit(self._mcap.add_message, entry[0], log_time=t, data=data, publish_time=t,
-                        sequence=self._counts[topic])
+        self._batch.append((entry[0], t, data, self._counts[topic]))
         self._counts[topic] += 1
         self._chunk_fill += len(data)
 
+    def _submit_batch(self) -> None:
+        if self._batch:
+            batch, self._batch = self._batch, []
+            self._bg.submit(self._add_messages, batch)
+
+    def _add_messages(self, batch: list[tuple[int, int, bytes, int]]) -> None:
+        add = self._mcap.add_message
+        for cid, t, data, seq in batch:
+            add(cid, log_time=t, data=data, publish_time=t, sequence=seq)
+
     def flush(self) -> None:
         """Close the open chunk and flush it to the operating system."""
+        self._submit_batch()
         if self._chunk_start is not None:
             self._inflight = self._bg.submit(self._mcap.flush)
             self._chunk_start, self._chunk_fill = None, 0

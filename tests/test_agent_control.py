@@ -172,6 +172,23 @@ def test_bump_mark_leaves_the_exploration_map_after_its_lifetime_without_a_new_s
     assert ex.bump_marks == [] and ex.map.data[r, c] == g.data[r, c] == FREE
 
 
+def test_bump_marks_that_cut_the_robot_off_are_forgotten_and_no_goal_is_blacklisted():
+    # the robot caught a door frame: its bump mark lies ahead in the doorway, the only way on
+    ex = Explorer(variant_explore("bump"), PlannerConfig(), FollowerConfig(look_around=False), TURN)
+    g = doorway_map(16)
+    pose = (1.7, 1.5, 0.0)                     # facing the doorway, 0.3 m before it
+    ex.bump.marks.append((2.05, 1.5))
+    ex.bump._made.append(0.0)
+    ex.step(g, pose, True, 0.5)
+    assert ex.bump_marks == [] and ex.goal is not None and ex.plan.ok and ex.blacklist == []
+    # with the marks kept (no bump variant has them), a cut-off robot blacklists nothing
+    d = g.data.copy()
+    d[28:33, 40:42] = OCCUPIED                 # a wall across the doorway (SLAM drew one)
+    ex = Explorer(variant_explore("base"), PlannerConfig(), FollowerConfig(look_around=False), TURN)
+    ex.step(OccupancyGrid(d, 0.05, (0.0, 0.0)), pose, True, 0.0)
+    assert not ex.plan.ok and ex.blacklist == [] and not ex.finished and ex.stalled_for(0.0) == 0.0
+
+
 def doorway_map(width_cells: int) -> OccupancyGrid:
     """Two rooms, 0.05 m cells, joined by a doorway of ``width_cells`` cells in a wall at
     x = 2.0 m; the right room is open (unknown) at its far end."""

@@ -45,6 +45,11 @@ class BumpDetector:
             del self.marks[:n], self._made[:n]
         return n > 0
 
+    def forget(self) -> None:
+        """Forget every mark (the explorer's recovery when they cut the robot off)."""
+        self.marks.clear()
+        self._made.clear()
+
     def reset(self) -> None:
         """Forget the motion history (marks are kept)."""
         self._hist.clear()

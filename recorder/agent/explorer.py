@@ -160,7 +160,7 @@ class Explorer:
                 return plan
         return plan
 
-    def _evaluate(self, pose, t: float) -> None:
+    def _evaluate(self, pose, t: float, retry: bool = True) -> None:
         """Frontier re-evaluation (1 Hz): rank frontiers, pick the goal, plan to it."""
         self._next_eval = t + 1.0 / self.cfg.planner_frequency
         found = [f for f in find_frontiers(self.map, pose[:2], self.cfg.min_frontier_size)
@@ -170,17 +170,31 @@ class Explorer:
         ranked = sorted((s for s in scored if s.cost is not None and s.cost < math.inf),
                         key=lambda s: s.cost)  # stable: ties keep the search order
         self.finished = not found
+        unreachable: list[tuple[float, float]] = []
         for s in ranked:
             goal = s.frontier.centroid
             plan = self._plan_to(pose, goal)
             if plan.ok:
+                # explore_lite: unreachable goals are blacklisted; they are known to be so
+                # once another goal is reachable from where the robot stands
+                self.blacklist.extend(unreachable)
+                unreachable = []
                 if self._set_goal(goal, pose, t):
                     self._accept(plan, t)
                     return
                 continue
-            self.blacklist.append(goal)  # explore_lite: unreachable goals are blacklisted
+            unreachable.append(goal)
+        if found and retry and self.cfg.bump and self.bump.marks:
+            # Nothing reachable although frontiers exist: the robot's own surroundings are
+            # cut off, most likely by its bump marks (one ahead in a doorway it caught).
+            # move_base's clear-costmap recovery: forget them and evaluate again.
+            self.bump.forget()
+            self._rebuild()
+            self._evaluate(pose, t, retry=False)
+            return
         # no frontier can be reached now; it may be transient (a fresh map, the robot
-        # inside an inflated margin), so the caller decides from how long it lasts
+        # inside an inflated margin, a wall SLAM drew across its way), so nothing is
+        # blacklisted and the caller decides from how long it lasts
         if self.stalled_since is None:
             self.stalled_since = t
         self.goal, self.path, self.plan = None, [], Plan.none("nothing to explore")

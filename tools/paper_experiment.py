@@ -213,25 +213,33 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
 
 DISCUSSION = """Why, as far as we can tell (this paragraph is the one hand-written part; it holds no numbers):
 
-- Finished scenes, finish time and small-scene coverage move the paper's way: the bump detector
-  frees the robot from the low boxes its camera misses up close, expansion closes the fake
-  gaps a noisy map shows, and the path-and-turn cost sends the robot to frontiers it can reach
-  without long turns.
-- Tracking losses do not: the enhanced variants drive further into the large flats, and there
-  our SLAM loses track on turns in front of plain walls and in long corridors; RTAB-Map with
-  its feature odometry and the paper's Habitat scenes fail in other places. Our count is of
-  loss events as our SLAM defines them (a relapse within a second of a relocalisation is the
-  same event), which need not match the paper's count.
-- Large-scene coverage is below the paper's for every variant, for two reasons seen in the
-  maps. Sessions end early when every frontier is unreachable for the stall timeout; in
-  bench31/13 the explorer scores the frontiers left unreachable from a doorway and ends,
-  while a fresh explorer given the same SLAM map and pose reaches every one of them; replaying
-  the logged map, pose and tracking state through the explorer shows why in the orient
-  session: the bump detector had marked a virtual obstacle 25 cm ahead in the doorway, which
-  closes it for good (marks never expire). And wrong
-  registrations on turns in long corridors still rotate parts of the map in the largest
-  flats, which hides frontiers behind ghost walls; the drift-aware columns (aligned coverage,
-  IoU) show where.
+- Small flats are explored to the end by every variant. The paper's enhancements gained little
+  there too; ours gain nothing, because what used to stop the robot in them is fixed at its
+  cause: paths that grazed door frames, bump marks that closed doorways for good, and SLAM
+  losses beside slanted plain walls (docs/agent.md and docs/slam.md tell each case). The
+  differences are in the large flats and in finish times.
+- Bump detection does what the paper built it for. In several large flats the base robot
+  drives into something its camera does not show (a low box, a door frame caught at the edge
+  of its body) and pushes against it, forward commanded and no motion, for minutes until the
+  session ends; the logged true pose shows it. With the detector it marks the spot, turns
+  away and goes on.
+- Obstacle expanding does not help here. Pooling to 0.1 m and growing the obstacles by a cell
+  breaks the long frontiers along noisy walls into pieces shorter than the minimum frontier
+  size, so in large flats the explorer runs out of frontiers and reports exploration done while
+  rooms are still unseen (replaying bench31/22's logged map through the explorer finds only such
+  pieces at the end).
+- The path-and-turn cost (orient) covers the most of the large flats: with path lengths it does
+  not pick frontiers that are near in a straight line but far round the walls.
+- Tracking losses are of the paper's size but do not fall with the enhancements: the enhanced
+  variants drive further into the large flats, where our SLAM still loses track on turns in
+  long striped corridors; RTAB-Map with its feature odometry and the paper's Habitat scenes fail
+  in other places. Our count is of loss events as our SLAM defines them (a relapse within a
+  second of a relocalisation is the same event).
+- The average finish time is over the scenes a variant finished, so it compares different sets
+  of scenes; the finished count says more.
+- Large-scene coverage is below the paper's for base and bump; wrong registrations on turns in
+  long corridors still rotate parts of the map in the largest flats and hide frontiers behind
+  ghost walls; the drift-aware columns (aligned coverage, IoU) show where.
 - With one repeat on a third of the suite, differences of one scene are within noise.
 - Monocular mode: the depth network was trained at the scale a CPU affords here, far below the
   paper's, and SLAM on its depth loses most geometry, so coverage is well under the paper's

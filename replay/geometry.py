@@ -54,11 +54,14 @@ def quaternion_from_matrix(R: np.ndarray) -> tuple[float, float, float, float]:
     else:
         s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
         w, x, y, z = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s
-    q = np.array([x, y, z, w])
-    q /= np.linalg.norm(q)
-    if q[3] < 0:
-        q = -q
-    return tuple(float(v) for v in q)  # type: ignore[return-value]
+    # plain floats: a numpy norm releases the GIL for BLAS, and the log writer's thread
+    # then holds the recorder up for a switch interval on every pose it logs
+    x, y, z, w = float(x), float(y), float(z), float(w)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    if w < 0:
+        x, y, z, w = -x, -y, -z, -w
+    return x, y, z, w
 
 
 def matrix_from_quaternion(x: float, y: float, z: float, w: float) -> np.ndarray:

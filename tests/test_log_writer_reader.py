@@ -25,6 +25,9 @@ def test_same_messages_give_the_same_bytes(tmp_path: Path) -> None:
     write_sample(tmp_path / "a.mcap", frames=12, seed=3)
     write_sample(tmp_path / "b.mcap", frames=12, seed=3)
     assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+    # the writer thread is an optimisation only: writing inline gives the same file
+    write_sample(tmp_path / "c.mcap", frames=12, seed=3, background=False)
+    assert (tmp_path / "c.mcap").read_bytes() == (tmp_path / "a.mcap").read_bytes()
 
 
 def test_file_has_ros2_profile_statistics_and_rosbag2_metadata(tmp_path: Path) -> None:

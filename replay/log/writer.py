@@ -30,10 +30,14 @@ class _Background:
     bytes exactly those of writing inline.  At most ``max_pending`` calls wait; the
     first error (a full disk) stops the calls behind it and is raised to the caller
     at its next call, as the OSError it was.
+
+    With ``inline`` the calls run at once on the caller's thread (same bytes, same
+    errors): where the caller itself holds the GIL most of the time, as a SLAM re-run
+    does, the thread only takes turns with it.
     """
 
-    def __init__(self, max_pending: int = 64) -> None:
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vslam-log-writer")
+    def __init__(self, max_pending: int = 64, inline: bool = False) -> None:
+        self._pool = None if inline else ThreadPoolExecutor(max_workers=1, thread_name_prefix="vslam-log-writer")
         self._pending: deque[Future] = deque()
         self._max = max_pending
         self._error: BaseException | None = None
@@ -52,6 +56,13 @@ class _Background:
             raise self._error
         while self._pending and (self._pending[0].done() or len(self._pending) >= self._max):
             self._pending.popleft().result()
+        if self._pool is None:
+            fut: Future = Future()
+            try:
+                fut.set_result(self._run(fn, args, kwargs))
+            except BaseException as err:  # noqa: BLE001  (raised at the caller's next call)
+                fut.set_exception(err)
+            return fut
         fut = self._pool.submit(self._run, fn, args, kwargs)
         self._pending.append(fut)
         return fut
@@ -73,7 +84,8 @@ class _Background:
                 self.drain()
         finally:
             self._pending.clear()
-            self._pool.shutdown(wait=True)
+            if self._pool is not None:
+                self._pool.shutdown(wait=True)
 
 
 class LogWriter:
@@ -94,7 +106,7 @@ class LogWriter:
     """
 
     def __init__(self, path: str | os.PathLike[str] | BinaryIO, *, chunk_seconds: float = 1.0,
-                 chunk_bytes: int = 1 << 20, compression: str = "zstd") -> None:
+                 chunk_bytes: int = 1 << 20, compression: str = "zstd", background: bool = True) -> None:
         """Open ``path`` (truncating it) or write to a binary stream.
 
         Args:
@@ -102,6 +114,8 @@ class LogWriter:
             chunk_seconds: the longest stretch of log time one chunk may hold.
             chunk_bytes: close a chunk once its messages reach this many bytes.
             compression: "zstd", "lz4" or "none".
+            background: run the MCAP calls (chunk compression, file writes) on a writer
+                thread; False writes on the caller's thread.  The bytes are the same.
 
         Raises:
             LogError: the file cannot be created, or an unknown compression.
@@ -124,7 +138,7 @@ class LogWriter:
         # Chunks are closed here, never by size inside mcap, so that the time rule holds.
         self._mcap = McapWriter(self._stream, chunk_size=1 << 62, compression=comp)
         self._mcap.start(profile=T.PROFILE, library=LIBRARY)
-        self._bg = _Background()
+        self._bg = _Background(inline=not background)
         self._inflight: Future | None = None   # the last chunk's flush, until it is done
         # the messages of the current log instant, handed to the writer thread in one call
         # when time advances (one hand-over per tick instead of one per message)

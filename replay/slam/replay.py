@@ -185,7 +185,9 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
         n_frames = log.topics[RGB].count
         writer = None
         if output is not None:
-            writer = LogWriter(output, chunk_seconds=float(tree.get("recorder", {}).get("chunk_seconds", 1.0)))
+            # inline: SLAM holds the GIL nearly all the time, a writer thread only takes turns with it
+            writer = LogWriter(output, chunk_seconds=float(tree.get("recorder", {}).get("chunk_seconds", 1.0)),
+                               background=False)
             for name in COPIED_METADATA:
                 if name in meta:
                     writer.add_metadata(name, meta[name])

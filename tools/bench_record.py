@@ -40,7 +40,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", default="bench31/03")
     ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds per session")
-    ap.add_argument("--rounds", type=int, default=3, help="interleaved on/off rounds for the overhead")
+    ap.add_argument("--rounds", type=int, default=5, help="interleaved on/off rounds for the overhead (best of each)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     timer = OdomTimer()

@@ -51,6 +51,54 @@ def test_coverage_on_a_hand_built_log_equals_the_count_by_hand(tmp_path):
     assert m.coverage_at(10) == (0.0, 0.0)
 
 
+def test_bumps_are_runs_of_blocked_forward_ticks_counted_by_hand(tmp_path):
+    from replay.log import Pose, Twist
+    from replay.geometry import se2_to_matrix
+    # ticks 0.1 s apart at 0.25 m/s: 2.5 cm a tick when free
+    cmd = [0.25, 0.25, 0.25, 0.25, 0.0, 0.25, 0.25, 0.25, 0.25, 0.25, 0.0]
+    adv = [0.025, 0.0, 0.01, 0.025, 0.0, 0.0, 0.0, 0.025, 0.0, 0.025]   # advance over each interval
+    p = _hand_log(tmp_path / "b.mcap", {0.0: 10})
+    with LogWriter(tmp_path / "c.mcap") as log:   # the same session with the drive recorded
+        log.add_metadata("session", {"scene": "bench31/03", "variant": "bump", "mode": "rgbd", "seed": "0"})
+        log.add_metadata("scene", {"spec": json.dumps({"id": "bench31/03", "area_m2": 32.0})})
+        log.write("/tf_static", [Transform("world", "map", np.eye(4))], 0)
+        log.write("/ground_truth/map", _grid(1000, occupied=100), 0, frame_id="world")
+        x = 0.0
+        for k, v in enumerate(cmd):
+            ns = k * 100_000_000
+            log.write("/cmd_vel", Twist(v, 0.0), ns)
+            log.write("/slam/status", SlamStatus(state=1), ns)
+            if k == 0:
+                log.write("/slam/map", _grid(10), ns)
+            log.write("/ground_truth/pose", Pose(se2_to_matrix(x, 0.0, 0.0), "world"), ns)
+            x += adv[k] if k < len(adv) else 0.0
+    # blocked: ticks 1, 2 (one bump), 5, 6 (another), 8 (a third); tick 4 commanded nothing
+    assert evaluate_log(tmp_path / "c.mcap").bumps == 3
+    assert evaluate_log(p).bumps is None          # no /cmd_vel: not known, not zero
+
+
+def test_blocked_ticks_from_a_drive_into_a_wall_match_the_simulators_count():
+    # the simulator counts the forward steps a contact stopped; the metric sees only the
+    # commanded speed and the true poses
+    from recorder.agent.actions import Action
+    from recorder.sim import World, generate_apartment
+    from replay.camera import PinholeCamera
+    from replay.metrics.session import blocked_ticks
+
+    spec = generate_apartment(1, 40.0)
+    with World(spec, PinholeCamera.from_hfov(32, 24, 90.0)) as w:
+        acts = [Action.FORWARD] * 60 + [Action.LEFT] * 6 + [Action.FORWARD] * 30
+        t, xy, fwd = [], [], []
+        for k, a in enumerate(acts + [Action.STAY]):
+            t.append(k * 100_000_000)
+            xy.append(w.pose[:2])
+            fwd.append(0.25 if a == Action.FORWARD else 0.0)
+            if k < len(acts):
+                w.step(a)
+        assert w.bumps > 0
+        assert int(blocked_ticks(np.array(t), np.array(xy), np.array(fwd)).sum()) == w.bumps
+
+
 def test_finished_and_finish_time_on_a_constructed_series():
     m = SessionMetrics(path="x", scene="s", variant="base", mode="rgbd", seed=0, label="base", area_m2=40,
                        size="small", duration_s=240, gt_known_m2=10.0, times_s=[1.0, 2.0, 3.0, 4.0],

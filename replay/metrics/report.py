@@ -39,7 +39,7 @@ def session_row(m: SessionMetrics) -> dict:
            "seed": m.seed, "area_m2": m.area_m2, "size": m.size, "duration_s": round(m.duration_s, 6),
            "planned_s": m.planned_s if m.planned_s == m.planned_s else round(m.duration_s, 6),
            "gt_known_m2": round(m.gt_known_m2, 6), "finished": m.finished,
-           "finish_time_s": m.finish_time_s, "losses": m.losses, "path_length_m": round(m.path_length_m, 6)}
+           "finish_time_s": m.finish_time_s, "losses": m.losses, "path_length_m": round(m.path_length_m, 6), "bumps": m.bumps}
     for cp, (a, r) in m.checkpoints().items():
         row[f"coverage_abs_{cp}"] = round(a, 6)
         row[f"coverage_rel_{cp}"] = round(r, 6)
@@ -167,13 +167,14 @@ def report_markdown(summary: dict, rows: list[dict], figures: list[str], maps: l
     if compare:
         lines += ["", "## Side by side", "", compare_markdown(rows)]
     lines += ["", "## Sessions", "", "| log | scene | m² | label | seed | C_rel end | finish (s) | losses | "
-              "path (m) | IoU |", "|---|---|---:|---|---:|---:|---:|---:|---:|---:|"]
+              "path (m) | bumps | IoU |", "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         fin = "–" if r["finish_time_s"] is None else f"{r['finish_time_s']:.0f}"
         iou = "–" if r["map_iou"] is None else f"{r['map_iou']:.3f}"
+        bumps = "–" if r.get("bumps") is None else str(r["bumps"])
         lines.append(f"| {r['path']} | {r['scene']} | {r['area_m2']:.0f} | {r['label']} | {r['seed']} | "
                      f"{100 * r[f'coverage_rel_{last}']:.1f} % | {fin} | {r['losses']} | {r['path_length_m']:.1f} | "
-                     f"{iou} |")
+                     f"{bumps} | {iou} |")
     if maps:
         lines += ["", "## Maps (SLAM map aligned by the start pose, beside the ground truth)", ""]
         lines += [f"![{m}]({m})" for m in maps]

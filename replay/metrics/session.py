@@ -36,6 +36,7 @@ class SessionMetrics:
     coverage_rel: list[float] = field(default_factory=list)
     losses: int = 0
     path_length_m: float = 0.0
+    bumps: int | None = None          # collisions; None when the log has no /cmd_vel
     final_map: OccupancyGrid | None = None
     ground_truth: OccupancyGrid | None = None
     T_world_map: np.ndarray | None = None
@@ -99,7 +100,9 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
                            gt_known_m2=gt_known, ground_truth=gt if keep_maps else None, T_world_map=T)
         last_map = None
         traj = []
-        for msg in log.messages(["/slam/map", "/slam/status", "/ground_truth/pose"]):
+        times, cmds = [], {}
+        has_cmd = "/cmd_vel" in log.topics
+        for msg in log.messages(["/slam/map", "/slam/status", "/ground_truth/pose", "/cmd_vel"]):
             t = msg.log_time_ns / 1e9
             if msg.topic == "/slam/map":
                 ca = coverage_abs(msg.value)
@@ -109,12 +112,45 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
                 last_map = msg.value
             elif msg.topic == "/slam/status":
                 m.losses = int(msg.value.n_losses)
+            elif msg.topic == "/cmd_vel":
+                cmds[msg.log_time_ns] = msg.value.linear_x
             else:
                 traj.append(msg.value.matrix[:2, 3])
+                times.append(msg.log_time_ns)
         if traj:
             arr = np.asarray(traj)
             m.path_length_m = float(np.sum(np.linalg.norm(np.diff(arr, axis=0), axis=1)))
             m.trajectory = arr
+            if has_cmd:
+                m.bumps = count_bumps(np.asarray(times, dtype=np.int64), arr,
+                                      np.array([cmds.get(t, 0.0) for t in times]))
         if keep_maps:
             m.final_map = last_map
         return m
+
+
+def blocked_ticks(t_ns: np.ndarray, xy: np.ndarray, forward: np.ndarray, blocked_below: float = 0.9) -> np.ndarray:
+    """Which control ticks had their forward motion blocked (one flag per interval).
+
+    Tick ``k`` commands ``forward[k]`` m/s for the interval up to tick ``k + 1``; it was
+    blocked when the true position then advanced less than ``blocked_below`` of the
+    commanded distance (the simulator stops a forward step at the first contact).
+
+    Args:
+        t_ns: tick times (ns), increasing. xy: true positions (m) at those times, (N, 2).
+        forward: commanded forward speed at each tick (m/s).
+    """
+    if len(t_ns) < 2:
+        return np.zeros(0, bool)
+    step = forward[:-1] * np.diff(t_ns) * 1e-9
+    moved = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    return (step > 0) & (moved < blocked_below * step)
+
+
+def count_bumps(t_ns: np.ndarray, xy: np.ndarray, forward: np.ndarray) -> int:
+    """Collisions in a session: runs of blocked ticks (:func:`blocked_ticks`); pushing
+    against a wall for a minute is one bump."""
+    b = blocked_ticks(t_ns, xy, forward)
+    if b.size == 0:
+        return 0
+    return int(np.count_nonzero(b[1:] & ~b[:-1]) + int(b[0]))

@@ -30,7 +30,7 @@ from replay.slam.messages import SLAM_TOPICS, slam_messages
 
 RGB, DEPTH = "/camera/color/image_raw", "/camera/depth/image_raw"
 PREDICTED = "/camera/depth/predicted"  # monocular sessions: the network depth SLAM consumed
-COPIED = ("/tf_static", "/ground_truth/map", "/ground_truth/pose", "/camera/color/camera_info")
+COPIED = ("/tf_static", "/ground_truth/map", "/ground_truth/pose", "/camera/color/camera_info", "/cmd_vel")
 COPIED_METADATA = ("session", "scene", "seeds", "ground_truth", "versions")
 
 

@@ -222,11 +222,12 @@ DISCUSSION = """Why, as far as we can tell (this paragraph is the one hand-writt
   losses beside slanted plain walls (docs/agent.md and docs/slam.md tell each case). The
   differences are in the large flats and in finish times.
 - Bump detection does what the paper built it for. In several large flats the base robot
-  drives into something its camera does not show (a low box, a door frame caught at the edge
-  of its body) and pushes against it, forward commanded and no motion, for minutes until the
-  session ends; the logged true pose shows it. With the detector it marks the spot, turns
-  away and goes on.
-- Obstacle expanding does not help here. Pooling to 0.1 m and growing the obstacles by a cell
+  runs into an obstacle that its map does not hold where the body meets it and pushes
+  against it for minutes, often until the session ends: the logged true pose stands still
+  while forward is commanded (one bump, a short path). With the detector it marks the spot,
+  turns away and goes on.
+- Obstacle expanding adds little to the bump detector it is stacked on. Pooling to 0.1 m and
+  growing the obstacles by a cell
   breaks the long frontiers along noisy walls into pieces shorter than the minimum frontier
   size, so in large flats the explorer runs out of frontiers and reports exploration done while
   rooms are still unseen (replaying bench31/22's logged map through the explorer finds only such
@@ -238,8 +239,9 @@ DISCUSSION = """Why, as far as we can tell (this paragraph is the one hand-writt
   long striped corridors; RTAB-Map with its feature odometry and the paper's Habitat scenes fail
   in other places. Our count is of loss events as our SLAM defines them (a relapse within a
   second of a relocalisation is the same event).
-- The average finish time is over the scenes a variant finished, so it compares different sets
-  of scenes; the finished count says more.
+- The average finish time counts an unfinished session at its full length, as the paper's does,
+  so it follows the finished count. In the small flats, which every variant finishes, the finish
+  times go either way from scene to scene: the enhancements do not make them shorter here.
 - Large-scene coverage is below the paper's for base and bump; wrong registrations on turns in
   long corridors still rotate parts of the map in the largest flats and hide frontiers behind
   ghost walls; the drift-aware columns (aligned coverage, IoU) show where.

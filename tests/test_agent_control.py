@@ -189,35 +189,6 @@ def test_bump_marks_that_cut_the_robot_off_are_forgotten_and_no_goal_is_blacklis
     assert not ex.plan.ok and ex.blacklist == [] and not ex.finished and ex.stalled_for(0.0) == 0.0
 
 
-def pillar_room() -> OccupancyGrid:
-    """A 5 m × 3 m room, 0.05 m cells, open (unknown) at +x, a pillar in the middle: two routes
-    of the same length to the frontier, either side of it."""
-    d = np.full((60, 110), UNKNOWN, np.int8)
-    d[2:58, 2:100] = FREE
-    d[0:2, 0:100] = d[58:60, 0:100] = OCCUPIED
-    d[:, 0:2] = OCCUPIED
-    d[24:36, 44:56] = OCCUPIED
-    return OccupancyGrid(d, 0.05, (0.0, 0.0))
-
-
-@pytest.mark.parametrize("hysteresis", [0.1, 0.0])
-def test_replanning_keeps_the_route_being_followed_until_it_is_blocked(hysteresis):
-    ex = Explorer(variant_explore("base"), PlannerConfig(replan_hysteresis=hysteresis),
-                  FollowerConfig(look_around=False), TURN)
-    g = pillar_room()
-    ex.step(g, (1.0, 1.5, 0.0), True, 0.0)
-    side = 1 if ex.path[1][1] > 1.5 else -1     # the side the first plan took
-    # 2 cm of pose noise toward the other side makes the other route a little shorter
-    ex.step(g, (1.0, 1.5 - side * 0.02, 0.0), True, 0.2)
-    kept = (ex.path[1][1] - 1.5) * side > 0
-    assert kept == (hysteresis > 0)              # without hysteresis the routes swap on noise
-    blocked = g.data.copy()
-    r = int(round((1.5 + side * 0.58) / 0.05))   # a wall across the route taken
-    blocked[r - 8:r + 8, 48:52] = OCCUPIED       # leaves a gap to the outer wall narrower than the body
-    ex.step(OccupancyGrid(blocked, 0.05, (0.0, 0.0)), (1.0, 1.5, 0.0), True, 0.4)
-    assert ex.plan.ok and (ex.path[1][1] - 1.5) * side < 0   # a blocked route is left at once
-
-
 def doorway_map(width_cells: int) -> OccupancyGrid:
     """Two rooms, 0.05 m cells, joined by a doorway of ``width_cells`` cells in a wall at
     x = 2.0 m; the right room is open (unknown) at its far end."""

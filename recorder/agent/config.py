@@ -44,8 +44,6 @@ class PlannerConfig:
 
     algorithm: str = param("theta_star", "path planner", choices=("theta_star", "a_star"))
     frequency: float = param(5.0, "replanning rate (Hz)", range=(0.01, 100.0))
-    replan_hysteresis: float = param(0.1, "replanning keeps the current path while it is clear and at most "
-                                     "this fraction dearer than the new plan", range=(0.0, None))
     unknown_cost: float = param(2.0, "cost multiplier for travelling through unknown cells",
                                 range=(1.0, None))
     robot_radius: float = param(0.2, "the body's radius: obstacles are inflated by it (m)",

@@ -17,7 +17,7 @@ from recorder.agent.config import ExploreConfig, FollowerConfig, PlannerConfig
 from recorder.agent.follower import PathFollower
 from recorder.agent.frontiers import Frontier, find_frontiers, frontier_cost
 from recorder.agent.mapproc import clear_disk, expand, stamp_occupied
-from recorder.agent.planner import Plan, PlanningMap, line_of_sight, make_planner
+from recorder.agent.planner import Plan, PlanningMap, make_planner
 from replay.grid import OccupancyGrid
 
 _EPS = 1e-9
@@ -179,12 +179,8 @@ class Explorer:
                 # once another goal is reachable from where the robot stands
                 self.blacklist.extend(unreachable)
                 unreachable = []
-                same = self.goal is not None and math.dist(self.goal, goal) < self.cfg.blacklist_radius
                 if self._set_goal(goal, pose, t):
-                    if not (same and self._keeps_current_path(pose, plan)):
-                        self._accept(plan, t)
-                    else:
-                        self.stalled_since = None
+                    self._accept(plan, t)
                     return
                 continue
             unreachable.append(goal)
@@ -241,42 +237,11 @@ class Explorer:
             return
         plan = self._plan_to(pose, self.goal)
         if plan.ok:
-            if self._keeps_current_path(pose, plan):
-                self._next_plan = t + 1.0 / self.pcfg.frequency
-                return
             self._accept(plan, t)
             return
         self.blacklist.append(self.goal)
         self.goal, self.path, self.plan = None, [], plan
         self._next_eval = -math.inf
-
-    def _keeps_current_path(self, pose, new: Plan) -> bool:
-        """Replanning hysteresis: whether the path being followed, from where the robot is,
-        is still clear and at most ``replan_hysteresis`` dearer than the new plan.
-
-        Two routes of nearly the same cost (either side of an obstacle, or through a
-        doorway at two angles) swap with every centimetre of pose noise; following each
-        in turn, the robot turned left and right on the spot for three minutes (bench31/23).
-        """
-        if len(self.path) < 2:
-            return False
-        tol = self.follower.cfg.waypoint_tolerance
-        rest = self.path[1:]
-        i = 0
-        while i < len(rest) - 1 and math.dist(pose[:2], rest[i]) <= tol:
-            i += 1
-        pts = [tuple(pose[:2])] + list(rest[i:])
-        pm = self._pmap(len(self._pmaps) - 1)   # the body's own clearance: still free of obstacles
-        cost = 0.0
-        for a, b in zip(pts, pts[1:]):
-            ia, ib = pm.index_of(*a), pm.index_of(*b)
-            if ia is None or ib is None:
-                return False
-            f = line_of_sight(pm, ia, ib)
-            if f < 0:
-                return False
-            cost += f * math.dist(a, b)
-        return cost <= new.cost * (1.0 + self.pcfg.replan_hysteresis)
 
     def stalled_for(self, t: float) -> float:
         """Seconds since frontier evaluation last found nothing reachable (0 if it did)."""

@@ -142,15 +142,21 @@ def weakest_direction(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray
     dux, duy, duz = X[1:-1, 2:] - X[1:-1, :-2], Y[1:-1, 2:] - Y[1:-1, :-2], z[1:-1, 2:] - z[1:-1, :-2]
     dvx, dvy, dvz = X[2:, 1:-1] - X[:-2, 1:-1], Y[2:, 1:-1] - Y[:-2, 1:-1], z[2:, 1:-1] - z[:-2, 1:-1]
     zc = z[1:-1, 1:-1]
-    ok = (zc > 0) & (z[1:-1, 2:] > 0) & (z[1:-1, :-2] > 0) & (z[2:, 1:-1] > 0) & (z[:-2, 1:-1] > 0)
+    pos = z > 0
+    ok = pos[1:-1, 1:-1] & pos[1:-1, 2:] & pos[1:-1, :-2] & pos[2:, 1:-1] & pos[:-2, 1:-1]
     # drop normals across depth discontinuities
-    ok &= (np.abs(duz) < 0.1 * zc) & (np.abs(dvz) < 0.1 * zc)
-    if np.count_nonzero(ok) < 50:
+    tol = 0.1 * zc
+    ok &= (np.abs(duz) < tol) & (np.abs(dvz) < tol)
+    m = np.count_nonzero(ok)
+    if m < 50:
         return 0.0, (0.0, 0.0)
     n = np.stack([(duy * dvz - duz * dvy)[ok], (duz * dvx - dux * dvz)[ok], (dux * dvy - duy * dvx)[ok]], axis=1)
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    # (np.linalg.norm's own sum of squares, without its wrapper: the same bits)
+    n /= np.maximum(np.sqrt(np.add.reduce(n * n, axis=1, keepdims=True)), 1e-12)
     nb = n @ T_bc[:3, :3].T
-    a, b, c = float(np.mean(nb[:, 0] ** 2)), float(np.mean(nb[:, 0] * nb[:, 1])), float(np.mean(nb[:, 1] ** 2))
+    nx, ny = nb[:, 0], nb[:, 1]
+    # np.mean is add.reduce over the elements divided by their count
+    a, b, c = float(np.add.reduce(nx * nx) / m), float(np.add.reduce(nx * ny) / m), float(np.add.reduce(ny * ny) / m)
     # smallest eigenvalue of [[a, b], [b, c]] and its eigenvector
     lam = 0.5 * (a + c) - math.sqrt(0.25 * (a - c) ** 2 + b * b)
     if abs(b) > 1e-12:

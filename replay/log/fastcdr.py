@@ -23,7 +23,8 @@ import numpy as np
 from replay.camera import PinholeCamera
 from replay.geometry import quaternion_from_matrix
 from replay.log import types as T
-from replay.log.messages import _IMAGE_ENCODINGS, Odometry, Pose, Transform, image_array, image_encoding
+from replay.log.messages import (_IMAGE_ENCODINGS, Odometry, Pose, Transform, from_ros, image_array,
+                                 image_encoding)
 
 _HEADER = b"\x00\x01\x00\x00"
 _ZEROS36 = struct.pack("<36d", *([0.0] * 36))
@@ -186,3 +187,15 @@ def image_from_cdr(data: bytes | memoryview) -> np.ndarray:
     if k < height * step:
         raise ValueError("image data shorter than height x step")
     return image_array(encoding, bigendian, height, width, step, np.frombuffer(mv, np.uint8, k, off))
+
+
+def value_from_cdr(data: bytes | memoryview, msgtype: str) -> Any:
+    """The plain value of a message's CDR bytes: images by :func:`image_from_cdr`, the rest
+    through the typestore and ``from_ros``.
+
+    Raises:
+        Whatever the bytes make the decoder raise (ValueError, LogError, rosbags' errors).
+    """
+    if msgtype == T.IMAGE:
+        return image_from_cdr(data)
+    return from_ros(T.typestore().deserialize_cdr(data, msgtype), msgtype)

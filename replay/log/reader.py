@@ -28,8 +28,7 @@ from replay.camera import PinholeCamera
 from replay.log import types as T
 from replay.log.errors import (CorruptLogError, IncompleteLogWarning, LogError, MissingTopicsError,
                                NotMcapError, ProfileError)
-from replay.log.fastcdr import image_from_cdr
-from replay.log.messages import from_ros
+from replay.log.fastcdr import value_from_cdr
 
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_RECORD = 1 + 8 + 20
@@ -360,12 +359,9 @@ class LogReader:
                 value: Any = data
             else:
                 try:
-                    if decode == "value" and msgtype == T.IMAGE:
-                        value = image_from_cdr(data)
-                    else:
-                        value = store.deserialize_cdr(data, msgtype)
-                        if decode == "value":  # a codec meets the damage too (a grid of width 0)
-                            value = from_ros(value, msgtype)
+                    # in "value" a codec meets the damage too (a grid of width 0)
+                    value = value_from_cdr(data, msgtype) if decode == "value" else \
+                        store.deserialize_cdr(data, msgtype)
                 except Exception as err:  # rosbags raises bare errors on bad bytes
                     raise CorruptLogError(f"{self.path}: a {msgtype} message on {ch.topic} at "
                                           f"{log_time} ns does not decode") from err

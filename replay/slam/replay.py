@@ -23,8 +23,7 @@ from replay.config import ConfigError, apply_overrides, dict_to_toml, from_dict,
 from replay.errors import VslamError
 from replay.log import LogReader, LogWriter
 from replay.log import types as T
-from replay.log.fastcdr import image_from_cdr
-from replay.log.messages import from_ros
+from replay.log.fastcdr import value_from_cdr
 from replay.slam.config import SlamConfig
 from replay.slam.messages import SLAM_TOPICS, slam_messages
 
@@ -249,8 +248,7 @@ def _process(group, slam, writer, store, depth_topic: str, check: bool, result: 
         if m.topic in SLAM_TOPICS:
             recorded[m.topic] = m
         elif m.topic in (RGB, depth_topic):
-            by_topic[m.topic] = image_from_cdr(m.value) if m.msgtype == T.IMAGE else \
-                from_ros(store.deserialize_cdr(m.value, m.msgtype), m.msgtype)
+            by_topic[m.topic] = value_from_cdr(m.value, m.msgtype)
         elif writer is not None:
             if m.topic not in writer.message_counts:
                 writer.register(m.topic, m.msgtype)

@@ -10,7 +10,7 @@ from depth_samples import walk_log
 from replay.cli import main
 from replay.depth import (DepthError, ModelConfig, PairDataset, TrainConfig, build_model, depth_metrics,
                           evaluate_depth, load_checkpoint, load_depth_source, train_depth, write_dataset)
-from replay.depth.losses import berhu, silog
+from replay.depth.losses import berhu, logl1, silog
 from replay.depth.train import train_step, weights_hash
 
 TINY = ModelConfig(height=64, width=64, width_mult=0.25)
@@ -55,7 +55,10 @@ def test_model_refuses_an_input_size_it_cannot_take():
 def test_losses_and_metrics_ignore_missing_pixels():
     t = torch.tensor([[2.0, 0.0], [4.0, 1.0]])
     p = torch.tensor([[2.0, 99.0], [4.0, 1.0]])
-    assert float(berhu(p, t)) == 0.0 and float(silog(p, t)) < 1e-3
+    assert float(berhu(p, t)) == 0.0 and float(silog(p, t)) < 1e-3 and float(logl1(p, t)) == 0.0
+    # logl1 is the mean |log ratio| over the valid pixels: twice too far and half as far weigh alike
+    q = torch.tensor([[4.0, 99.0], [2.0, 1.0]])
+    assert float(logl1(q, t)) == pytest.approx(2 * np.log(2.0) / 3)
     m = depth_metrics(p, t)
     assert m["abs_rel"] == 0.0 and m["delta1"] == 1.0 and m["pixels"] == 3
     m = depth_metrics(t * 1.1, t)
@@ -124,6 +127,29 @@ def test_weights_only_refuses_a_pickled_object(tmp_path):
     torch.save({"weights": torch.zeros(2)}, tmp_path / "plain.pt")
     with pytest.raises(DepthError, match="not a depth-network checkpoint"):
         load_depth_source(tmp_path / "plain.pt")
+
+
+def test_coordinate_channels_are_appended_to_the_image():
+    model = build_model(TINY)
+    assert model.encoder[0][0].in_channels == 5
+    x = model.coordinates(torch.zeros(2, 3, 64, 96))
+    assert x.shape == (2, 5, 64, 96)
+    assert torch.equal(x[:, 3, 0], torch.linspace(-1, 1, 96).expand(2, 96))  # column
+    assert torch.equal(x[:, 4, :, 0], torch.linspace(-1, 1, 64).expand(2, 64))  # row
+    assert build_model(ModelConfig(height=64, width=64, width_mult=0.25, coords=False)).encoder[0][0].in_channels == 3
+
+
+def test_checkpoint_stored_before_coordinate_channels_loads_as_a_network_without_them(data, tmp_path):
+    old_cfg = ModelConfig(height=64, width=64, width_mult=0.25, coords=False)
+    out = tmp_path / "old.pt"
+    train_depth(data, out, cfg=TrainConfig(epochs=1, batch_size=4), model_cfg=old_cfg, progress=False, plot=False)
+    ck = torch.load(out, weights_only=True)
+    del ck["model"]["coords"]  # as written by the package before the field existed
+    torch.save(ck, tmp_path / "older.pt")
+    model, _ = load_checkpoint(tmp_path / "older.pt")
+    assert model.cfg.coords is False and model.encoder[0][0].in_channels == 3
+    with pytest.raises(DepthError, match="coords"):
+        ModelConfig(coords="yes")
 
 
 def test_checkpoint_of_another_architecture_is_refused(ckpt, tmp_path):

@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch-size", type=int, default=16)
     ap.add_argument("--width-mult", type=float, default=1.0)
     ap.add_argument("--size", default="128x160", metavar="HxW")
-    ap.add_argument("--loss", default="berhu", choices=("berhu", "silog"))
+    ap.add_argument("--loss", default="berhu", choices=("berhu", "logl1", "silog"))
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
     ap.add_argument("--explore", action="store_true", help="also run mono vs RGB-D sessions on the held-out scenes")

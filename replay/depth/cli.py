@@ -31,12 +31,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--batch-size", type=int, default=16)
     p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--loss", default="berhu", choices=("berhu", "silog"))
+    p.add_argument("--loss", default="berhu", choices=("berhu", "logl1", "silog"))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1, help="CPU threads, pinned (default 1)")
     p.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
     p.add_argument("--size", metavar="HxW", help="network input size for pretraining (default 128x160)")
     p.add_argument("--width-mult", type=float, default=1.0, help="MobileNet width multiplier (pretraining)")
+    p.add_argument("--no-coords", action="store_true",
+                   help="no image-coordinate input channels (pretraining; see docs/depth.md)")
     p.add_argument("--max-pairs", type=int, help="use at most this many pairs per split")
     p.add_argument("--no-flip", action="store_true", help="no random horizontal flips")
     p.add_argument("--force", action="store_true", help="overwrite CKPT if it exists")
@@ -86,12 +88,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     model_cfg = None
     size = _size(args.size)
     if args.init is not None:
-        if size is not None or args.width_mult != 1.0:
-            raise DepthError("--size and --width-mult apply to pretraining; fine-tuning keeps the --init network")
+        if size is not None or args.width_mult != 1.0 or args.no_coords:
+            raise DepthError("--size, --width-mult and --no-coords apply to pretraining; fine-tuning keeps the --init network")
     else:
         stats = read_info(args.data)["splits"]["train"].get("stats", {}).get("rgb", {})
         h, w = size or (128, 160)
-        model_cfg = ModelConfig(height=h, width=w, width_mult=args.width_mult,
+        model_cfg = ModelConfig(height=h, width=w, width_mult=args.width_mult, coords=not args.no_coords,
                                 rgb_mean=stats.get("mean", [0.5] * 3), rgb_std=stats.get("std", [0.25] * 3))
     r = train_depth(args.data, args.output, init=args.init, cfg=cfg, model_cfg=model_cfg, force=args.force,
                     max_pairs=args.max_pairs)

@@ -26,6 +26,11 @@ class ModelConfig:
         width_mult: MobileNet width multiplier (1.0 = FastDepth's channels).
         min_depth, max_depth: predictions are clamped to this range (m).
         rgb_mean, rgb_std: input normalisation, per channel on [0, 1] (from the dataset's stats).
+        coords: two more input channels holding each pixel's normalised image coordinates
+            (CoordConv, Liu et al. 2018; the input half of CAM-Convs, Facil et al. 2019). A
+            fully-convolutional net cannot otherwise tell where in the image a pixel is, and
+            with the camera at a fixed height and pitch the image row is what fixes the
+            floor's depth. Checkpoints written before this field existed load with False.
     """
 
     arch: str = ARCH
@@ -37,6 +42,7 @@ class ModelConfig:
     max_depth: float = 10.0
     rgb_mean: list[float] = field(default_factory=lambda: [0.5, 0.5, 0.5])
     rgb_std: list[float] = field(default_factory=lambda: [0.25, 0.25, 0.25])
+    coords: bool = True
 
     def __post_init__(self) -> None:
         self.validate()
@@ -55,6 +61,8 @@ class ModelConfig:
             raise DepthError(f"model width_mult {self.width_mult!r} must be in (0, 4]")
         if not 0.0 < self.min_depth < self.max_depth:
             raise DepthError(f"model depth range [{self.min_depth}, {self.max_depth}] is empty")
+        if not isinstance(self.coords, bool):
+            raise DepthError(f"model coords {self.coords!r} must be true or false")
         if len(self.rgb_mean) != 3 or len(self.rgb_std) != 3 or min(self.rgb_std) <= 0:
             raise DepthError("model rgb_mean / rgb_std need 3 values, std > 0")
 
@@ -64,7 +72,8 @@ class ModelConfig:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "ModelConfig":
         """Raises DepthError on unknown keys or bad values."""
-        return _from_dict(cls, d, "model")
+        # a config stored before `coords` existed describes a network without the channels
+        return _from_dict(cls, {"coords": False, **d}, "model")
 
 
 @dataclass
@@ -73,7 +82,8 @@ class TrainConfig:
 
     Attributes:
         epochs, batch_size, lr, weight_decay: Adam(W) with a cosine schedule to lr/10.
-        loss: ``berhu`` (Laina et al. 2016) or ``silog`` (scale-invariant, Eigen et al. 2014).
+        loss: ``berhu`` (Laina et al. 2016), ``silog`` (scale-invariant, Eigen et al. 2014) or
+            ``logl1`` (L1 on log depth: the relative error AbsRel and δ measure).
         seed: weights' init, shuffling and augmentation.
         threads: CPU threads (pinned: weights differ between thread counts).
         device: ``auto`` (CUDA when present), ``cpu`` or ``cuda``.
@@ -93,8 +103,8 @@ class TrainConfig:
     flip: bool = True
 
     def __post_init__(self) -> None:
-        if self.loss not in ("berhu", "silog"):
-            raise DepthError(f"unknown loss {self.loss!r}: valid losses are berhu, silog")
+        if self.loss not in ("berhu", "silog", "logl1"):
+            raise DepthError(f"unknown loss {self.loss!r}: valid losses are berhu, logl1, silog")
         if self.device not in ("auto", "cpu", "cuda"):
             raise DepthError(f"unknown device {self.device!r}: valid devices are auto, cpu, cuda")
         for name in ("epochs", "batch_size", "threads"):

@@ -1,4 +1,4 @@
-"""Training losses over valid pixels (target > 0): BerHu and scale-invariant log."""
+"""Training losses over valid pixels (target > 0): BerHu, L1 on log depth, scale-invariant log."""
 
 from __future__ import annotations
 
@@ -30,4 +30,14 @@ def silog(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = 
     return 10.0 * torch.sqrt((d * d).mean() - variance_focus * d.mean() ** 2 + 1e-8)
 
 
-LOSSES = {"berhu": berhu, "silog": silog}
+def logl1(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean |log pred − log target|: a relative error, so near and far pixels weigh alike,
+    as in AbsRel and the δ thresholds (BerHu in metres lets the far pixels dominate)."""
+    mask = valid_mask(target) if mask is None else mask
+    d = torch.log(pred[mask].clamp_min(1e-3)) - torch.log(target[mask])
+    if d.numel() == 0:
+        return pred.sum() * 0.0
+    return d.abs().mean()
+
+
+LOSSES = {"berhu": berhu, "logl1": logl1, "silog": silog}

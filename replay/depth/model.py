@@ -46,7 +46,7 @@ class FastDepth(nn.Module):
         super().__init__()
         self.cfg = cfg
         m = cfg.width_mult
-        layers: list[nn.Module] = [conv_bn(3, _ch(32, m), 2)]
+        layers: list[nn.Module] = [conv_bn(3 + 2 * cfg.coords, _ch(32, m), 2)]
         cin = _ch(32, m)
         for cout, stride in _ENCODER:
             layers.append(depthwise_separable(cin, _ch(cout, m), stride))
@@ -77,7 +77,20 @@ class FastDepth(nn.Module):
         """(N, 3, H, W) uint8 (or float in [0, 255]) → the network's input."""
         return (rgb_u8.float() / 255.0 - self.rgb_mean) / self.rgb_std
 
+    def coordinates(self, x: torch.Tensor) -> torch.Tensor:
+        """x with its pixels' image coordinates appended as 2 channels, each in [-1, 1]
+        (column, row), in x's dtype, device and memory format."""
+        n, _, h, w = x.shape
+        ys = torch.linspace(-1.0, 1.0, h, dtype=x.dtype, device=x.device).view(1, 1, h, 1).expand(n, 1, h, w)
+        xs = torch.linspace(-1.0, 1.0, w, dtype=x.dtype, device=x.device).view(1, 1, 1, w).expand(n, 1, h, w)
+        out = torch.cat([x, xs, ys], dim=1)
+        if x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous():
+            out = out.contiguous(memory_format=torch.channels_last)
+        return out
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.cfg.coords:
+            x = self.coordinates(x)
         skips = []
         for i, layer in enumerate(self.encoder):
             x = layer(x)

@@ -12,8 +12,11 @@ Every step is skipped when its output exists, so a stopped run resumes; results 
 OUT/results.json and a table is printed.
 
 Usage:
-    python tools/depth_protocol.py -o out/depth [--frames 400] [--stride 4] [--pre-epochs 10]
-        [--fine-epochs 10] [--width-mult 1.0] [--explore --duration 240] [--json]
+    python tools/depth_protocol.py -o out/depth [--frames 400] [--stride 2] [--pre-epochs 12]
+        [--fine-epochs 35] [--width-mult 0.5] [--threads 2] [--explore --duration 240] [--json]
+
+The defaults are the run docs/depth.md reports (about 45 CPU minutes of training on
+2 threads here).
 """
 
 from __future__ import annotations
@@ -85,16 +88,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--train-scenes", type=int, default=24, help="use the first N train-suite scenes")
     ap.add_argument("--heldout", default=",".join(HELDOUT), help="comma-separated held-out bench31 scenes")
     ap.add_argument("--frames", type=int, default=400, help="frames per walk log")
-    ap.add_argument("--stride", type=int, default=4, help="dataset stride")
-    ap.add_argument("--pre-epochs", type=int, default=10)
-    ap.add_argument("--fine-epochs", type=int, default=10)
+    ap.add_argument("--stride", type=int, default=2, help="dataset stride")
+    ap.add_argument("--pre-epochs", type=int, default=12)
+    ap.add_argument("--fine-epochs", type=int, default=35)
     ap.add_argument("--pre-lr", type=float, default=1e-3)
-    ap.add_argument("--fine-lr", type=float, default=3e-4)
+    ap.add_argument("--fine-lr", type=float, default=5e-4)
     ap.add_argument("--batch-size", type=int, default=16)
-    ap.add_argument("--width-mult", type=float, default=1.0)
+    ap.add_argument("--width-mult", type=float, default=0.5)
     ap.add_argument("--size", default="128x160", metavar="HxW")
     ap.add_argument("--loss", default="berhu", choices=("berhu", "logl1", "silog"))
-    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--threads", type=int, default=2, help="CPU threads, pinned (weights depend on the count)")
     ap.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
     ap.add_argument("--explore", action="store_true", help="also run mono vs RGB-D sessions on the held-out scenes")
     ap.add_argument("--duration", type=float, default=240.0, help="session length for --explore (s)")

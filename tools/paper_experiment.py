@@ -28,6 +28,8 @@ sys.path.insert(0, str(ROOT))
 from replay.metrics.report import PAPER_NAMES, PAPER_TABLE  # noqa: E402
 
 # the paper's relative coverage at 240 s (section "Results with RGB-D input"): base → orient
+DEFAULT_DEPTH_RESULTS, DEFAULT_DEPTH_DATA = "out/depth/results.json", "out/depth/data_heldout"
+PAPER_MONO = (44, 77)  # the paper's monocular vs RGB-D relative coverage at 240 s, %
 PAPER_COVERAGE_240 = {"small": {"base": 0.94, "bump": 0.97}, "large": {"base": 0.78, "bump": 0.80,
                                                                        "expand": 0.84, "orient": 0.84}}
 
@@ -55,9 +57,9 @@ def main() -> int:
     ap.add_argument("-o", "--output", default="runs/paper")
     ap.add_argument("--mono-ckpt", default=None, help="fine-tuned depth network for the monocular runs")
     ap.add_argument("--mono-scenes", default="03,08,13,18,23,28", help="held-out bench31 members")
-    ap.add_argument("--depth-results", default="out/depth/results.json",
+    ap.add_argument("--depth-results", default=DEFAULT_DEPTH_RESULTS,
                     help="tools/depth_protocol.py results to quote (depth metrics)")
-    ap.add_argument("--depth-data", default="out/depth/data_heldout",
+    ap.add_argument("--depth-data", default=DEFAULT_DEPTH_DATA,
                     help="held-out image-depth pairs to evaluate the monocular network on")
     ap.add_argument("--docs", default="docs")
     ap.add_argument("--skip-runs", action="store_true", help="only evaluate and write the report")
@@ -131,7 +133,10 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
          f"(a session ends early when nothing is left to explore), 160×120 camera. The paper: 31 scenes × 4 "
          "variants × 5 repeats, 240 s. Command:", "",
          f"    python tools/paper_experiment.py --scenes {args.scenes} --repeats {args.repeats} "
-         f"--duration {args.duration:g} -j {args.jobs}" + (f" --mono-ckpt {args.mono_ckpt}" if args.mono_ckpt else ""),
+         f"--duration {args.duration:g} -j {args.jobs}" + (f" --mono-ckpt {args.mono_ckpt}" if args.mono_ckpt else "")
+         + (f" --depth-results {args.depth_results}" if args.depth_results != DEFAULT_DEPTH_RESULTS else "")
+         + (f" --depth-data {args.depth_data}" if args.depth_data != DEFAULT_DEPTH_DATA else "")
+         + (f" -o {args.output}" if args.output != "runs/paper" else ""),
          "", "## Table 1: ours beside the paper's", "",
          "| Variant | Tracking losses (ours) | (paper) | Finished scenes (ours) | (paper) | "
          "Avg. finish time, s (ours) | (paper) |", "|---|---:|---:|---:|---:|---:|---:|"]
@@ -179,6 +184,18 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
                   f"| aligned coverage (cells that agree with the ground truth) | {_pct(a_mono)} | {_pct(a_rgbd)} |",
                   f"| tracking losses (total) | {e['losses']:.1f} | "
                   f"{sum(r['losses'] for r in ref_rows) / max(1, len({r['seed'] for r in ref_rows})):.1f} |", ""]
+            if c_rgbd:
+                # the paper's monocular result: 44 % against 77 % relative coverage
+                L += [f"Monocular over RGB-D relative coverage: {c_mono / c_rgbd:.2f} (the paper: "
+                      f"{PAPER_MONO[0]} % / {PAPER_MONO[1]} % = {PAPER_MONO[0] / PAPER_MONO[1]:.2f}); aligned "
+                      f"coverage: {a_mono / a_rgbd:.2f}." if a_rgbd else "", ""]
+            # a session ends before its planned length only when the explorer reports nothing left
+            early = [r for r in mono_rows if r["duration_s"] < r["planned_s"] - 0.5]
+            if early:
+                L += [f"{len(early)} of {len(mono_rows)} monocular sessions ended with exploration reported done, after "
+                      f"{min(r['duration_s'] for r in early):.0f}–{max(r['duration_s'] for r in early):.0f} s "
+                      f"with {min(r['path_length_m'] for r in early):.1f}–{max(r['path_length_m'] for r in early):.1f} m "
+                      "driven (see the discussion above).", ""]
     else:
         L.append("Not run in this report (no --mono-ckpt).")
     if depth_results.exists():
@@ -246,9 +263,12 @@ DISCUSSION = """Why, as far as we can tell (this paragraph is the one hand-writt
   long corridors still rotate parts of the map in the largest flats and hide frontiers behind
   ghost walls; the drift-aware columns (aligned coverage, IoU) show where.
 - With one repeat on a third of the suite, differences of one scene are within noise.
-- Monocular mode: the depth network was trained at the scale a CPU affords here, far below the
-  paper's, and SLAM on its depth loses most geometry, so coverage is well under the paper's
-  monocular result."""
+- Monocular mode: relative coverage counts every known cell, and predicted depth also fills in
+  space that is not there, so the aligned coverage is the fairer comparison. Most monocular
+  sessions end early with exploration reported done: the network draws a narrow doorway, with the
+  far room behind it, as a wall, so the first look-around closes the rooms and corridors in the
+  SLAM map and no frontier is left. Odometry on predicted depth also underestimates forward motion.
+  The network was trained at the scale a CPU affords here (docs/depth.md)."""
 
 
 def _effects(rgbd: dict) -> list[str]:

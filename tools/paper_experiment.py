@@ -233,36 +233,37 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
 
 DISCUSSION = """Why, as far as we can tell (this paragraph is the one hand-written part; it holds no numbers):
 
-- Small flats are explored to the end by every variant. The paper's enhancements gained little
-  there too; ours gain nothing, because what used to stop the robot in them is fixed at its
-  cause: paths that grazed door frames, bump marks that closed doorways for good, and SLAM
-  losses beside slanted plain walls (docs/agent.md and docs/slam.md tell each case). The
-  differences are in the large flats and in finish times.
-- Bump detection does what the paper built it for. In several large flats the base robot
-  runs into an obstacle that its map does not hold where the body meets it and pushes
-  against it for minutes, often until the session ends: the logged true pose stands still
-  while forward is commanded (one bump, a short path). With the detector it marks the spot,
-  turns away and goes on.
-- Obstacle expanding adds little to the bump detector it is stacked on. Pooling to 0.1 m and
-  growing the obstacles by a cell
-  breaks the long frontiers along noisy walls into pieces shorter than the minimum frontier
-  size, so in large flats the explorer runs out of frontiers and reports exploration done while
-  rooms are still unseen (replaying bench31/22's logged map through the explorer finds only such
-  pieces at the end).
-- The path-and-turn cost (orient) covers the most of the large flats: with path lengths it does
-  not pick frontiers that are near in a straight line but far round the walls.
-- Tracking losses are of the paper's size but do not fall with the enhancements: the enhanced
-  variants drive further into the large flats, where our SLAM still loses track on turns in
-  long striped corridors; RTAB-Map with its feature odometry and the paper's Habitat scenes fail
-  in other places. Our count is of loss events as our SLAM defines them (a relapse within a
-  second of a relocalisation is the same event).
+- The small flats are where the enhancements show most clearly here. Base and bump report
+  exploration done in several small flats while a room is still unseen: the last frontier
+  shrinks away as the robot comes near, and nothing is left to choose. Expand and orient explore
+  those flats to the end, orient every one of them, and finish sooner. Replaying bench31/12's
+  base log through the explorer shows that last frontier vanish; I have not traced the cause in
+  each flat.
+- Bump detection does what the paper built it for. In several large flats the base robot runs
+  into an obstacle that its map does not hold where the body meets it, and pushes against it
+  for minutes, often until the session ends: the logged true pose stands still while forward is
+  commanded (one bump, a short path). With the detector it marks the spot, turns away and goes
+  on, so it covers more of the large flats than base.
+- Obstacle expanding, and orient stacked on it, collide far less often (the bumps column) and
+  lose tracking less often. But in large flats, pooling to 0.1 m and growing the obstacles by a
+  cell breaks the long frontiers along noisy walls into pieces shorter than the minimum
+  frontier size. The explorer then runs out of frontiers and reports exploration done while
+  rooms are still unseen (replaying bench31/22's logged map through the explorer finds only
+  such pieces at the end). So in large flats they cover less than bump alone, where the paper
+  has them ahead.
+- The path-and-turn cost (orient) recovers part of that: with path lengths it does not pick
+  frontiers that are near in a straight line but far round the walls.
+- Our tracking losses fall with expand and orient, as the paper's do, though in total they are
+  larger than the paper's per-variant figures. Our SLAM still loses track on turns in long
+  striped corridors of the large flats. RTAB-Map with its feature odometry, in the paper's
+  Habitat scenes, fails in other places. Our count is of loss events as our SLAM defines them
+  (a relapse within a second of a relocalisation is the same event).
 - The average finish time counts an unfinished session at its full length, as the paper's does,
-  so it follows the finished count. In the small flats, which every variant finishes, the finish
-  times go either way from scene to scene: the enhancements do not make them shorter here.
-- Large-scene coverage is below the paper's for base and bump; wrong registrations on turns in
-  long corridors still rotate parts of the map in the largest flats and hide frontiers behind
-  ghost walls; the drift-aware columns (aligned coverage, IoU) show where.
-- With one repeat on a third of the suite, differences of one scene are within noise.
+  so it follows the finished count.
+- Large-scene coverage is below the paper's for every variant. Wrong registrations on turns in
+  long corridors rotate parts of the map in the largest flats and hide frontiers behind ghost
+  walls; the drift-aware columns (aligned coverage, IoU) show where.
+- With one repeat per scene, differences of one scene are within noise.
 - Monocular mode: relative coverage counts every known cell, and predicted depth also fills in
   space that is not there, so the aligned coverage is the fairer comparison. Most monocular
   sessions end early with exploration reported done: the network draws a narrow doorway, with the

@@ -234,11 +234,14 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
 DISCUSSION = """Why, as far as we can tell (this paragraph is the one hand-written part; it holds no numbers):
 
 - The small flats are where the enhancements show most clearly here. Base and bump report
-  exploration done in several small flats while a room is still unseen: the last frontier
-  shrinks away as the robot comes near, and nothing is left to choose. Expand and orient explore
-  those flats to the end, orient every one of them, and finish sooner. Replaying bench31/12's
-  base log through the explorer shows that last frontier vanish; I have not traced the cause in
-  each flat.
+  exploration done in several small flats while a room is still unseen; expand and orient
+  explore those flats to the end, orient every one of them, and finish sooner. Replaying
+  bench31/12's base log through the explorer shows why it stopped. The path follower turned
+  left and right on the spot until the progress timeout, because its target waypoint
+  alternated between two path points as the SLAM position moved by millimetres. The goal was
+  then blacklisted, and its frontier was the one into the unseen room. This livelock is a
+  follower fault, not part of the method, and is still to be fixed; on other maps and paths
+  the enhanced variants happen to avoid it.
 - Bump detection does what the paper built it for. In several large flats the base robot runs
   into an obstacle that its map does not hold where the body meets it, and pushes against it
   for minutes, often until the session ends: the logged true pose stands still while forward is

@@ -9,7 +9,8 @@
    network) against RGB-D, and their relative coverage at the session's end.
 
 Every step is skipped when its output exists, so a stopped run resumes; results go to
-OUT/results.json and a table is printed.
+OUT/results.json (the same inputs give the same file), wall-clock times to OUT/timings.json,
+and a table is printed.
 
 Usage:
     python tools/depth_protocol.py -o out/depth [--frames 400] [--stride 2] [--pre-epochs 12]
@@ -31,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from replay.depth import ModelConfig, TrainConfig, evaluate_depth, read_info, train_depth, write_dataset  # noqa: E402
+from replay.depth.config import LOSS_NAMES  # noqa: E402
 
 HELDOUT = ("bench31/03", "bench31/08", "bench31/13", "bench31/18", "bench31/23", "bench31/28")
 
@@ -96,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch-size", type=int, default=16)
     ap.add_argument("--width-mult", type=float, default=0.5)
     ap.add_argument("--size", default="128x160", metavar="HxW")
-    ap.add_argument("--loss", default="berhu", choices=("berhu", "logl1", "silog"))
+    ap.add_argument("--loss", default="berhu", choices=LOSS_NAMES)
     ap.add_argument("--threads", type=int, default=2, help="CPU threads, pinned (weights depend on the count)")
     ap.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
     ap.add_argument("--explore", action="store_true", help="also run mono vs RGB-D sessions on the held-out scenes")
@@ -109,7 +111,10 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     heldout = [s for s in args.heldout.split(",") if s]
-    timings = {}
+    # wall-clock measurements go to timings.json, kept apart so that results.json holds only
+    # values the same inputs reproduce; a resumed run keeps the times of the steps it skipped
+    tpath = out / "timings.json"
+    timings = json.loads(tpath.read_text()) if tpath.exists() else {}
     t0 = time.perf_counter()
     if args.train_logs:
         train_logs = sorted(Path(args.train_logs).rglob("*.mcap"))
@@ -120,10 +125,12 @@ def main(argv: list[str] | None = None) -> int:
         bench_logs = sorted(Path(args.bench_logs).rglob("*.mcap"))
     else:
         bench_logs = _logs([r.id for r in load_suite("bench31")], out / "logs" / "bench31", args.frames, 0)
-    timings["logs_s"] = time.perf_counter() - t0
+    if not (args.train_logs and args.bench_logs):
+        timings["logs_s"] = round(time.perf_counter() - t0, 2)
 
     t0 = time.perf_counter()
     ds = {"pretrain": out / "data_pretrain", "finetune": out / "data_finetune", "heldout": out / "data_heldout"}
+    built = not all(p.exists() for p in ds.values())
     if not ds["pretrain"].exists():
         write_dataset(train_logs, ds["pretrain"], stride=args.stride, val_frac=0.1, test_frac=0, progress=True)
     if not ds["finetune"].exists():
@@ -132,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     if not ds["heldout"].exists():
         write_dataset(_select(bench_logs, set(heldout), keep=True), ds["heldout"], stride=args.stride,
                       val_frac=0, test_frac=1, progress=True)
-    timings["datasets_s"] = time.perf_counter() - t0
+    if built:
+        timings["datasets_s"] = round(time.perf_counter() - t0, 2)
 
     h, w = (int(v) for v in args.size.lower().split("x"))
     pre, fine = out / "pretrained.pt", out / "finetuned.pt"
@@ -140,7 +148,6 @@ def main(argv: list[str] | None = None) -> int:
                                       for s, v in read_info(p)["splits"].items() if v["pairs"]}
                                   for k, p in ds.items()}}
     info = read_info(ds["pretrain"])
-    minutes: dict[str, float] = {}
     if not pre.exists():
         stats = info["splits"]["train"]["stats"]["rgb"]
         r = train_depth(ds["pretrain"], pre, model_cfg=ModelConfig(height=h, width=w, width_mult=args.width_mult,
@@ -148,25 +155,24 @@ def main(argv: list[str] | None = None) -> int:
                         cfg=TrainConfig(epochs=args.pre_epochs, batch_size=args.batch_size, lr=args.pre_lr,
                                         loss=args.loss, threads=args.threads, device=args.device))
         print(r.describe())
-        minutes["pretrained"] = round(r.seconds / 60, 2)
+        timings["pretrained_train_min"] = round(r.seconds / 60, 2)
     if not fine.exists():
         r = train_depth(ds["finetune"], fine, init=pre,
                         cfg=TrainConfig(epochs=args.fine_epochs, batch_size=args.batch_size, lr=args.fine_lr,
                                         loss=args.loss, threads=args.threads, device=args.device))
         print(r.describe())
-        minutes["finetuned"] = round(r.seconds / 60, 2)
+        timings["finetuned_train_min"] = round(r.seconds / 60, 2)
     from replay.depth import load_checkpoint
     for name, ck in (("pretrained", pre), ("finetuned", fine)):
         c = load_checkpoint(ck)[1]
-        # training wall time is this tool's measurement (checkpoints hold no wall-clock value)
-        results[name] = {"train_minutes": minutes.get(name), "samples": c["train"]["samples"],
+        results[name] = {"samples": c["train"]["samples"],
                          "epochs": c["train"]["epochs"], "device": c["train"]["device"],
                          "heldout": evaluate_depth(ds["heldout"], ck, device=args.device,
                                                    threads=args.threads)["metrics"]}
     if args.explore:
         results["explore"] = _explore(heldout, fine, out / "sessions", args.duration, args.variant)
-    results["timings"] = timings
     (out / "results.json").write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
+    tpath.write_text(json.dumps(timings, indent=1, sort_keys=True) + "\n")
 
     print(f"\nheld-out scenes: {', '.join(heldout)}")
     print(f"{'network':<12} {'AbsRel':>7} {'SqRel':>7} {'RMSE':>7} {'RMSElog':>8} {'δ1':>6} {'δ2':>6} {'δ3':>6}  train")
@@ -174,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
         m, r = results[name]["heldout"], results[name]
         print(f"{name:<12} {m['abs_rel']:>7.3f} {m['sq_rel']:>7.3f} {m['rmse']:>7.3f} {m['rmse_log']:>8.3f} "
               f"{m['delta1']:>6.3f} {m['delta2']:>6.3f} {m['delta3']:>6.3f}  "
-              f"{r['samples']} samples, {r['train_minutes']} min on {r['device']}")
+              f"{r['samples']} samples, {timings.get(name + '_train_min', '?')} min on {r['device']}")
     if "explore" in results:
         e = results["explore"]
         print(f"coverage at {e['duration_s']:g} s: mono {e['mean']['mono']:.1%} vs RGB-D {e['mean']['rgbd']:.1%} "

@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 from replay.metrics.report import PAPER_NAMES, PAPER_TABLE  # noqa: E402
 
 # the paper's relative coverage at 240 s (section "Results with RGB-D input"): base → orient
-DEFAULT_DEPTH_RESULTS, DEFAULT_DEPTH_DATA = "out/depth/results.json", "out/depth/data_heldout"
+DEFAULT_OUTPUT, DEFAULT_DEPTH_RESULTS, DEFAULT_DEPTH_DATA = "runs/paper", "out/depth/results.json", "out/depth/data_heldout"
 PAPER_MONO = (44, 77)  # the paper's monocular vs RGB-D relative coverage at 240 s, %
 PAPER_COVERAGE_240 = {"small": {"base": 0.94, "bump": 0.97}, "large": {"base": 0.78, "bump": 0.80,
                                                                        "expand": 0.84, "orient": 0.84}}
@@ -54,7 +54,7 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--duration", type=float, default=240.0)
     ap.add_argument("-j", "--jobs", type=int, default=2)
-    ap.add_argument("-o", "--output", default="runs/paper")
+    ap.add_argument("-o", "--output", default=DEFAULT_OUTPUT)
     ap.add_argument("--mono-ckpt", default=None, help="fine-tuned depth network for the monocular runs")
     ap.add_argument("--mono-scenes", default="03,08,13,18,23,28", help="held-out bench31 members")
     ap.add_argument("--depth-results", default=DEFAULT_DEPTH_RESULTS,
@@ -136,7 +136,7 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
          f"--duration {args.duration:g} -j {args.jobs}" + (f" --mono-ckpt {args.mono_ckpt}" if args.mono_ckpt else "")
          + (f" --depth-results {args.depth_results}" if args.depth_results != DEFAULT_DEPTH_RESULTS else "")
          + (f" --depth-data {args.depth_data}" if args.depth_data != DEFAULT_DEPTH_DATA else "")
-         + (f" -o {args.output}" if args.output != "runs/paper" else ""),
+         + (f" -o {args.output}" if args.output != DEFAULT_OUTPUT else ""),
          "", "## Table 1: ours beside the paper's", "",
          "| Variant | Tracking losses (ours) | (paper) | Finished scenes (ours) | (paper) | "
          "Avg. finish time, s (ours) | (paper) |", "|---|---:|---:|---:|---:|---:|---:|"]
@@ -185,10 +185,9 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
                   f"| tracking losses (total) | {e['losses']:.1f} | "
                   f"{sum(r['losses'] for r in ref_rows) / max(1, len({r['seed'] for r in ref_rows})):.1f} |", ""]
             if c_rgbd:
-                # the paper's monocular result: 44 % against 77 % relative coverage
+                aligned = f"; aligned coverage: {a_mono / a_rgbd:.2f}" if a_rgbd else ""
                 L += [f"Monocular over RGB-D relative coverage: {c_mono / c_rgbd:.2f} (the paper: "
-                      f"{PAPER_MONO[0]} % / {PAPER_MONO[1]} % = {PAPER_MONO[0] / PAPER_MONO[1]:.2f}); aligned "
-                      f"coverage: {a_mono / a_rgbd:.2f}." if a_rgbd else "", ""]
+                      f"{PAPER_MONO[0]} % / {PAPER_MONO[1]} % = {PAPER_MONO[0] / PAPER_MONO[1]:.2f}){aligned}.", ""]
             # a session ends before its planned length only when the explorer reports nothing left
             early = [r for r in mono_rows if r["duration_s"] < r["planned_s"] - 0.5]
             if early:

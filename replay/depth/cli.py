@@ -6,6 +6,8 @@ import argparse
 import json
 import math
 
+from replay.depth.config import LOSS_NAMES
+
 
 def _scenes(text: str | None) -> list[str]:
     return [s for s in (text or "").split(",") if s]
@@ -31,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--batch-size", type=int, default=16)
     p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--loss", default="berhu", choices=("berhu", "logl1", "silog"))
+    p.add_argument("--loss", default="berhu", choices=LOSS_NAMES)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1, help="CPU threads, pinned (default 1)")
     p.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))

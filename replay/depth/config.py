@@ -15,6 +15,8 @@ ARCH = "fastdepth"
 ARCH_VERSION = 1
 # MobileNet halves the image five times: the input must divide by 2**5.
 STRIDE = 32
+# the training losses of replay.depth.losses.LOSSES, by name
+LOSS_NAMES = ("berhu", "logl1", "silog")
 
 
 @dataclass
@@ -103,8 +105,8 @@ class TrainConfig:
     flip: bool = True
 
     def __post_init__(self) -> None:
-        if self.loss not in ("berhu", "silog", "logl1"):
-            raise DepthError(f"unknown loss {self.loss!r}: valid losses are berhu, logl1, silog")
+        if self.loss not in LOSS_NAMES:
+            raise DepthError(f"unknown loss {self.loss!r}: valid losses are {', '.join(LOSS_NAMES)}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise DepthError(f"unknown device {self.device!r}: valid devices are auto, cpu, cuda")
         for name in ("epochs", "batch_size", "threads"):

@@ -12,9 +12,12 @@ from pathlib import Path
 
 from recorder.agent.config import ExploreConfig, FollowerConfig, PlannerConfig
 from replay.config import ConfigError, apply_overrides, from_toml, param, to_toml
-from replay.slam.config import SlamConfig
+from replay.slam.config import MONO_DEFAULTS, SlamConfig
 
 VARIANTS = ("base", "bump", "expand", "orient")
+
+# the monocular mode's SLAM defaults (replay/slam/config.py says why each is set)
+MONO_SLAM_DEFAULTS = MONO_DEFAULTS
 
 
 @dataclass
@@ -107,7 +110,9 @@ def variant_explore(variant: str) -> ExploreConfig:
 
 def make_config(variant: str = "orient", overrides: list[str] | None = None,
                 toml_path: str | Path | None = None) -> Config:
-    """Resolve a configuration: variant preset, then a TOML file, then ``--set`` overrides.
+    """Resolve a configuration: variant preset, the monocular mode's SLAM defaults
+    (:data:`MONO_SLAM_DEFAULTS`, when ``recorder.mode`` resolves to ``mono``), then a TOML
+    file, then ``--set`` overrides.
 
     Args:
         variant: preset for the explore section.
@@ -120,8 +125,19 @@ def make_config(variant: str = "orient", overrides: list[str] | None = None,
     Raises:
         ConfigError: anything invalid, naming the key.
     """
+    cfg = _resolve(variant, [], overrides, toml_path)
+    if cfg.recorder.mode == "mono":
+        mono = [f"slam.{k}={v!r}" for k, v in MONO_SLAM_DEFAULTS.items()]
+        cfg = _resolve(variant, mono, overrides, toml_path)
+    return cfg
+
+
+def _resolve(variant: str, defaults: list[str], overrides: list[str] | None,
+             toml_path: str | Path | None) -> Config:
     cfg = Config(explore=variant_explore(variant))
     cfg.recorder.variant = variant
+    if defaults:
+        cfg = apply_overrides(cfg, defaults)
     if toml_path is not None:
         p = Path(toml_path)
         try:
@@ -167,5 +183,5 @@ def config_from_toml(text: str) -> Config:
     return from_toml(Config, text)
 
 
-__all__ = ["Config", "ConfigError", "VARIANTS", "make_config", "variant_explore",
+__all__ = ["Config", "ConfigError", "VARIANTS", "MONO_SLAM_DEFAULTS", "make_config", "variant_explore",
            "config_to_toml", "config_from_toml", "dataclasses"]

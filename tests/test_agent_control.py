@@ -73,6 +73,31 @@ def test_follower_turns_toward_the_next_point_the_short_way():
     assert f.step(0.4, pose, True, [(0, 0), (0.1, 0.0), (0.1, 1.0)]) == Action.LEFT  # first point reached
 
 
+def test_a_turn_in_place_is_not_undone_by_a_path_that_flips_with_millimetres_of_slam_jitter():
+    # Two paths to the same goal, as the planner returns them from positions 4 mm apart:
+    # their first points lie 136° and 115° away, on either side of the heading (125°).
+    # Recorded in a session: turning toward whichever came first went left, right, left...
+    # on the spot until the goal was given up.
+    goal = (-0.4, 3.3)
+    paths = [[(-0.588, 1.451), (-0.85, 1.7), (-0.85, 2.5), goal],
+             [(-0.591, 1.449), (-0.85, 2.0), (-0.85, 2.5), goal]]
+    f = follower(look_around=False)
+    x, y, yaw = -0.59, 1.45, math.radians(125.0)
+    actions = []
+    for k in range(40):
+        a = f.step(k * DT, (x + 0.001 * (k % 2), y, yaw), True, paths[k % 2])
+        actions.append(a)
+        if a == Action.FORWARD:
+            break
+        yaw += TURN * DT * (1 if a == Action.LEFT else -1)
+    assert actions[-1] == Action.FORWARD and len(actions) <= 6
+    assert len(set(actions[:-1])) == 1  # one way, never back
+    # a new goal drops the turn under way
+    f = follower(look_around=False)
+    assert f.step(0.0, (0, 0, 0), True, [(0, 0), (1.0, 0.5)]) == Action.LEFT
+    assert f.step(0.1, (0, 0, 0), True, [(0, 0), (1.0, -0.5)]) == Action.RIGHT
+
+
 def test_follower_stays_without_a_path_and_at_the_goal():
     f = follower(look_around=False)
     assert f.step(0.0, (0, 0, 0), True, []) == Action.STAY

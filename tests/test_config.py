@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
 
-from recorder.config import VARIANTS, Config, config_from_toml, config_to_toml, make_config
-from replay.config import ConfigError
+from recorder.config import MONO_SLAM_DEFAULTS, VARIANTS, Config, config_from_toml, config_to_toml, make_config
+from replay.config import ConfigError, to_dict
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
@@ -77,3 +78,25 @@ def test_default_tree_has_every_section():
     for name in ("sim", "camera", "robot", "slam", "explore", "planner", "follower", "recorder"):
         assert hasattr(cfg, name)
     assert not math.isnan(cfg.camera.hfov_deg)
+
+
+def test_mono_mode_takes_its_slam_defaults_and_explicit_settings_win(tmp_path):
+    rgbd = make_config("orient")
+    mono = make_config("orient", ["recorder.mode=mono"])
+    assert MONO_SLAM_DEFAULTS, "the monocular mode has SLAM defaults of its own"
+    for key, value in MONO_SLAM_DEFAULTS.items():
+        assert to_dict(mono.slam)[key] == value
+        assert to_dict(rgbd.slam)[key] != value, f"{key}: the RGB-D default is left as it is"
+    # only the keys named change
+    assert dataclasses.replace(mono, slam=rgbd.slam) == dataclasses.replace(rgbd, recorder=mono.recorder)
+    # an explicit --set wins over the monocular default
+    assert make_config("orient", ["recorder.mode=mono", "slam.Grid/MinGroundHeight=0.12"]
+                       ).slam.grid_min_obstacle_height == 0.12
+    # mono named in a TOML file is the monocular mode too, and the file's own SLAM keys win
+    p = tmp_path / "m.toml"
+    p.write_text('[recorder]\nmode = "mono"\n')
+    assert make_config("orient", toml_path=p).slam == mono.slam
+    p.write_text('[recorder]\nmode = "mono"\n[slam]\n"Grid/MinGroundHeight" = 0.2\n')
+    assert make_config("orient", toml_path=p).slam.grid_min_obstacle_height == 0.2
+    # the resolved tree, defaults included, is what a log stores
+    assert config_from_toml(config_to_toml(mono)) == mono

@@ -83,3 +83,35 @@ def test_a_monocular_session_logs_the_predicted_depth_and_replays_bit_for_bit(se
     # on the sensor depth instead, the same frames give another trajectory
     res = replay_slam(path, None, check=True, sensor_depth=True)
     assert res.divergence is not None
+
+
+def test_network_depth_on_an_rgbd_log_replays_with_the_monocular_slam_defaults(setup, tmp_path):
+    import tomllib
+
+    from recorder.config import make_config
+    from recorder.session import Session
+    from replay.slam.config import MONO_DEFAULTS
+    from replay.slam.replay import replay_slam
+
+    _, ckpt = setup
+    src = load_depth_source(ckpt, device="cpu")
+    log = tmp_path / "rgbd.mcap"
+    Session("bench31/03", make_config("orient", ["recorder.duration=1"])).run(log)
+
+    def slam_section(path):
+        with LogReader(path) as r:
+            return tomllib.loads(r.metadata()["config"]["toml"])["slam"]
+
+    recorded = slam_section(log)
+    assert all(recorded[k] != v for k, v in MONO_DEFAULTS.items())
+    replay_slam(log, tmp_path / "a.mcap", depth_source=src, depth_label="net")
+    derived = slam_section(tmp_path / "a.mcap")
+    assert {k: derived[k] for k in MONO_DEFAULTS} == MONO_DEFAULTS
+    assert {k: v for k, v in derived.items() if k not in MONO_DEFAULTS} == \
+        {k: v for k, v in recorded.items() if k not in MONO_DEFAULTS}
+    # --set wins over the monocular default; sensor depth keeps the recorded section
+    replay_slam(log, tmp_path / "b.mcap", depth_source=src, depth_label="net",
+                overrides=["Grid/MinGroundHeight=0.1"])
+    assert slam_section(tmp_path / "b.mcap")["Grid/MinGroundHeight"] == 0.1
+    replay_slam(log, tmp_path / "c.mcap")
+    assert slam_section(tmp_path / "c.mcap") == recorded

@@ -116,6 +116,31 @@ def test_global_grid_follows_a_moved_keyframe():
     assert np.count_nonzero(after.data >= 0) == pytest.approx(np.count_nonzero(before.data >= 0), rel=0.1)
 
 
+def test_depth_edge_step_leaves_the_ramp_of_a_blurred_edge_out_of_the_grid():
+    from replay.slam.mapping import depth_edges
+
+    # a wall at 2 m with a far room at 6 m behind its right half, the edge blurred over 4 px
+    # (as a network draws it), and a strip of missing pixels at the bottom
+    w = CAMERA.width
+    cols = np.arange(w, dtype=np.float32)
+    row = np.clip(2.0 + (cols - (w // 2 - 2)) * 1.0, 2.0, 6.0)
+    depth = np.tile(row, (CAMERA.height, 1)).astype(np.float32)
+    depth[-4:] = 0.0
+    edges = depth_edges(depth, 0.1)
+    ramp = (depth > 2.0) & (depth < 6.0)
+    assert edges[ramp].all()
+    assert not edges[(depth == 2.0) & (np.roll(depth, -1, 1) == 2.0) & (np.roll(depth, 1, 1) == 2.0)].any()
+    assert not edges[depth == 0].any()  # missing pixels are neither marked nor neighbours
+    # the wall and the far room stay in the grid, the ramp's points in between do not
+    cfg = SlamConfig()
+    on = ScanBuilder(CAMERA, 1.25, 0.05, 0.1, 10.0, 0.3, 1.4, 1, False, edge_step=0.1).build(depth)
+    off = ScanBuilder(CAMERA, 1.25, 0.05, 0.1, 10.0, 0.3, 1.4, 1, False).build(depth)
+    mid = lambda hits: int(np.count_nonzero((hits[:, 0] > 2.2) & (hits[:, 0] < 5.8)))  # noqa: E731
+    assert mid(off.hits) > 0 and mid(on.hits) == 0
+    assert np.any(on.hits[:, 0] < 2.1) and np.any(on.hits[:, 0] > 5.9)
+    assert cfg.grid_depth_edge_step == 0.0  # off unless asked for: sensor depth keeps every pixel
+
+
 def test_depth_source_callable_replaces_sensor_depth():
     calls = []
 

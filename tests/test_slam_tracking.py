@@ -217,3 +217,37 @@ def test_turning_back_and_forth_at_a_slanted_plain_wall_is_tracked_by_the_last_r
         assert [o.tracking for o in outs].count(Tracking.LOST) == 0
         dist, dyaw = _error(w, start, outs[-1])
         assert dist < 0.03 and dyaw < 1.0
+
+
+def _planar_config(*extra: str) -> SlamConfig:
+    return apply_overrides(SlamConfig(), ["Odom/Strategy=planar_intensity", "Odom/FallbackStrategy=intensity",
+                                          "Odom/DepthOutlierTrunc=0.3", "Odom/DepthHuberDelta=0.2", *extra])
+
+
+def _wobbly(depth: np.ndarray, k: int) -> np.ndarray:
+    """Depth as a network gets it wrong: each frame off by its own smooth factor of up to ±6 %."""
+    h, w = depth.shape
+    rng = np.random.default_rng(k)
+    a, b, c = rng.uniform(-0.03, 0.03, 3)
+    xs, ys = np.meshgrid(np.linspace(-1, 1, w), np.linspace(-1, 1, h))
+    return (depth * (1.0 + a + b * xs + c * ys)).astype(np.float32)
+
+
+@pytest.mark.parametrize("wobble", [False, True])
+def test_planar_photometric_odometry_tracks_a_drive_and_a_turn_on_sensor_or_wobbly_depth(world, wobble):
+    x0, y0, _ = world.spec.start
+    world.set_pose(x0, y0, _open_heading(world, 1.0))
+    slam = Slam(_planar_config("RGBD/LoopClosure=false"), SLAM_CAMERA)
+    T0 = np.linalg.inv(se2_to_matrix(*world.pose))
+    errors = []
+    for k, a in enumerate([Action.FORWARD] * 40 + [Action.LEFT] * 60 + [None]):
+        rgb, depth = world.render()
+        out = slam.step(rgb, _wobbly(depth, k) if wobble else depth, k * DT_NS)
+        assert out.tracking != Tracking.LOST, f"lost at frame {k}"
+        x, y, yaw = matrix_to_se2(np.linalg.inv(T0 @ se2_to_matrix(*world.pose)) @ out.pose)
+        errors.append((math.hypot(x, y), abs(math.degrees(wrap_angle(yaw)))))
+        if a is not None:
+            world.step(a)
+    drive, turn = errors[40], errors[-1]  # after 1 m forward; after a further 180° turn
+    assert drive[0] < (0.08 if wobble else 0.03) and drive[1] < 1.0
+    assert turn[0] < 0.08 and turn[1] < 2.0

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from recorder.config import Config, variant_explore, VARIANTS
+from recorder.config import MONO_SLAM_DEFAULTS, Config, variant_explore, VARIANTS
 from replay.config import describe, to_dict
 
 
@@ -27,6 +27,13 @@ def render() -> str:
         vals = [presets[v][k] for v in VARIANTS]
         if len(set(map(repr, vals))) > 1:
             lines.append(f"| `explore.{k}` | " + " | ".join(f"`{x}`" for x in vals) + " |")
+    rgbd = to_dict(Config().slam)
+    lines += ["", "## SLAM defaults of the monocular mode (`recorder.mode = mono`)", "",
+              "Set under the TOML file and `--set`, which win; also taken by `vslam-replay slam",
+              "--depth net:CKPT` on a log recorded with RGB-D. docs/depth.md says why each is set.", "",
+              "| key | RGB-D | monocular |", "|---|---|---|"]
+    for k, v in MONO_SLAM_DEFAULTS.items():
+        lines.append(f"| `slam.{k}` | `{rgbd[k]!r}` | `{v!r}` |")
     return "\n".join(lines) + "\n"
 
 

@@ -71,6 +71,7 @@ class Explorer:
         self._next_plan = -math.inf
         self._progress_t = 0.0
         self._progress_d = math.inf
+        self._progress_goal: tuple[float, float] | None = None
 
     @property
     def bump_marks(self) -> list[tuple[float, float]]:
@@ -221,9 +222,11 @@ class Explorer:
         """explore_lite's progress rule: a goal that does not get closer for progress_timeout is
         blacklisted.  Returns whether ``goal`` is kept."""
         d = math.dist(pose[:2], goal)
-        same = self.goal is not None and math.dist(self.goal, goal) < self.cfg.blacklist_radius
+        # the goal the progress clock runs for, also while a replan dropped it for a moment
+        prev = self._progress_goal
+        same = prev is not None and math.dist(prev, goal) < self.cfg.blacklist_radius
         if not same or d < self._progress_d - _EPS:
-            self._progress_t, self._progress_d = t, d
+            self._progress_t, self._progress_d, self._progress_goal = t, d, goal
         if t - self._progress_t > self.cfg.progress_timeout:
             self.blacklist.append(goal)
             self.goal = None
@@ -232,16 +235,19 @@ class Explorer:
         return True
 
     def _replan(self, pose, t: float) -> None:
-        """Replanning (5 Hz) to the current goal; an unreachable goal is blacklisted."""
+        """Replanning (5 Hz) to the current goal. A goal that cannot be reached now is dropped
+        and the frontiers are evaluated again at once, where (as in explore_lite) it is
+        blacklisted if another goal can be reached. Blacklisting it here instead made one
+        bad map update final: a noisy wall that closes a doorway for a second, and the
+        frontier behind it was never tried again."""
         if self.goal is None:
             return
         plan = self._plan_to(pose, self.goal)
         if plan.ok:
             self._accept(plan, t)
             return
-        self.blacklist.append(self.goal)
         self.goal, self.path, self.plan = None, [], plan
-        self._next_eval = -math.inf
+        self._evaluate(pose, t)
 
     def stalled_for(self, t: float) -> float:
         """Seconds since frontier evaluation last found nothing reachable (0 if it did)."""

@@ -36,6 +36,8 @@ class PathFollower:
         self._phase = 0
         self._phase_start = 0.0
         self._resume = self.mode
+        self._turn_to: tuple[float, float] | None = None  # the target of the turn in place under way
+        self._turn_goal: tuple[float, float] | None = None  # the end of the path it was taken from
 
     def _phases(self) -> tuple[tuple[Action, float], ...]:
         half = math.pi / self.turn_rate
@@ -52,6 +54,7 @@ class PathFollower:
             path: world points from the robot to the goal; None or empty → stay.
         """
         if not tracking_ok:
+            self._turn_to = None
             return self._recover(t)
         if self.mode == "recovery":
             self.mode = self._resume
@@ -81,8 +84,18 @@ class PathFollower:
         return phases[self._phase][0]
 
     def _follow(self, pose, path) -> Action:
+        """Turn toward the path's next point, or go forward when facing it.
+
+        A turn in place keeps the point it started toward until the heading is reached
+        (unless the path's goal changes or the robot gets within the tolerance of it). The
+        robot does not move while it turns, but SLAM's position still moves by millimetres,
+        and the planner's path from there may start with another point on the other side of
+        the heading: turning toward whichever point is first then alternates left and right
+        on the spot for as long as the two paths alternate.
+        """
         self.arrived = False
         if not path:
+            self._turn_to = None
             return Action.STAY
         x, y, yaw = pose
         tol = self.cfg.waypoint_tolerance
@@ -92,9 +105,18 @@ class PathFollower:
                 target = p
                 break
         if target is None:
+            self._turn_to = None
             self.arrived = True
             return Action.STAY
+        goal = (float(path[-1][0]), float(path[-1][1]))
+        lock = self._turn_to
+        if lock is not None and self._turn_goal is not None and \
+                math.hypot(goal[0] - self._turn_goal[0], goal[1] - self._turn_goal[1]) <= tol and \
+                math.hypot(lock[0] - x, lock[1] - y) > tol:
+            target = lock
         err = wrap_angle(math.atan2(target[1] - y, target[0] - x) - yaw)
         if abs(err) < math.radians(self.cfg.heading_tolerance_deg):
+            self._turn_to = None
             return Action.FORWARD
+        self._turn_to, self._turn_goal = (float(target[0]), float(target[1])), goal
         return Action.LEFT if err > 0 else Action.RIGHT

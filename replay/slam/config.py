@@ -17,12 +17,15 @@ class SlamConfig:
     """Parameters of the RGB-D SLAM stand-in (see docs/slam.md)."""
 
     # -- odometry -------------------------------------------------------------------------------
-    odom_strategy: str = param("point_to_plane", "Open3D RGB-D odometry method (tensor rgbd_odometry_multi_scale)",
+    odom_strategy: str = param("point_to_plane", "odometry method: Open3D's tensor RGB-D odometry "
+                               "(point_to_plane, intensity, hybrid) or planar_intensity (direct "
+                               "photometric alignment in x, y, yaw: replay/slam/planar.py)",
                                key="Odom/Strategy",
-                               choices=("point_to_plane", "intensity", "hybrid"))
+                               choices=("point_to_plane", "intensity", "hybrid", "planar_intensity"))
     odom_fallback_strategy: str = param("intensity", "method tried when the first one's estimate is implausible",
                                         key="Odom/FallbackStrategy",
-                                        choices=("none", "point_to_plane", "intensity", "hybrid"))
+                                        choices=("none", "point_to_plane", "intensity", "hybrid",
+                                                 "planar_intensity"))
     odom_min_planar_constraint: float = param(0.1, "keyframes whose surface normals constrain planar motion "
                                               "less than this (0-0.5) are tracked with the fallback method",
                                               key="Odom/MinPlanarConstraint", range=(0.0, 0.5))
@@ -32,6 +35,11 @@ class SlamConfig:
                                           choices=("intensity", "hybrid"))
     odom_depth_max: float = param(8.0, "depth beyond this (m) is ignored by odometry",
                                   key="Odom/DepthMax", range=(0.2, 50.0))
+    odom_depth_outlier: float = param(0.07, "registration ignores pixel pairs whose depths differ by more than "
+                                      "this (m); Open3D's depth_outlier_trunc", key="Odom/DepthOutlierTrunc",
+                                      range=(0.001, 10.0))
+    odom_depth_huber: float = param(0.05, "Huber threshold (m) of the registration's depth residuals; "
+                                    "Open3D's depth_huber_delta", key="Odom/DepthHuberDelta", range=(0.001, 10.0))
     odom_iterations: list[int] = param([20, 10, 5], "iterations per pyramid level, finest first",
                                        key="Odom/Iterations")
     odom_fallback_iterations: list[int] = param([15, 8], "iterations per pyramid level of the fallback "
@@ -135,6 +143,31 @@ class SlamConfig:
     grid_ray_tracing: bool = param(True, "clear free space along rays", key="Grid/RayTracing")
     grid_decimation: int = param(2, "use every n-th depth pixel per axis for the grid",
                                  key="Grid/DepthDecimation", range=(1, 16))
+    grid_depth_edge_step: float = param(0.0, "depth pixels that differ from a neighbour's (at Grid/DepthDecimation) "
+                                        "by more than this fraction of their depth are left out of the grid: "
+                                        "blurred or flying pixels at depth edges (0 = off)",
+                                        key="Grid/DepthEdgeStep", range=(0.0, 10.0))
     grid_occupied_ratio: float = param(0.1, "a cell seen occupied k times and free f times is occupied "
                                        "when k >= ratio * f", key="Grid/OccupiedRatio",
                                        range=(0.0, None))
+
+
+# SLAM defaults of the monocular mode, applied under the
+# configuration file and --set overrides (which win) in a monocular session, and in a replay
+# on network depth of a log recorded with RGB-D.
+# Predicted depth is off by a few per cent from frame to frame, and the RGB-D defaults assume
+# millimetres (docs/depth.md, "Monocular mode", has the measurements):
+# - registration: Open3D rejects pixel pairs whose depths differ by more than 7 cm, which
+#   predicted depth at 3 m exceeds, and turning in place was then lost; point-to-plane
+#   aligns the network's smooth surfaces, intensity aligns the image itself.
+# - grid: a floor point whose depth is short by a fraction e is placed e × mount_height above
+#   the floor (0.05 m at 4 % with the camera at 1.25 m), so at RGB-D's floor band the floor
+#   fills with obstacles (tools/mono_floor.py measures the rate).
+MONO_DEFAULTS = {
+    "Odom/Strategy": "planar_intensity",
+    "Odom/DepthOutlierTrunc": 0.3,
+    "Odom/DepthHuberDelta": 0.2,
+    "Grid/MinGroundHeight": 0.3,
+    "Grid/OccupiedRatio": 1.0,
+    "Grid/DepthEdgeStep": 0.1,
+}

@@ -35,7 +35,7 @@ class ScanBuilder:
 
     def __init__(self, camera: PinholeCamera, mount_height: float, cell: float, range_min: float,
                  range_max: float, min_height: float, max_height: float, decimation: int,
-                 ray_tracing: bool):
+                 ray_tracing: bool, edge_step: float = 0.0):
         d = int(decimation)
         vs, us = np.mgrid[0:camera.height:d, 0:camera.width:d]
         self.sel = (slice(0, camera.height, d), slice(0, camera.width, d))
@@ -50,10 +50,13 @@ class ScanBuilder:
         self.range_min, self.range_max = range_min, range_max
         self.min_h, self.max_h = min_height, max_height
         self.ray_tracing = ray_tracing
+        self.edge_step = float(edge_step)
 
     def build(self, depth: np.ndarray) -> Scan:
         z = depth[self.sel]
         valid = (z > 0) & (z >= self.range_min) & (z <= self.range_max)
+        if self.edge_step > 0:
+            valid &= ~depth_edges(z, self.edge_step)
         p = self.ray[valid] * z[valid][:, None]
         height = p[:, 2] + self.h
         obst = (height >= self.min_h) & (height <= self.max_h)
@@ -72,6 +75,31 @@ class ScanBuilder:
             first = np.r_[True, b[order][1:] != b[order][:-1]]
             ray_ends = pts[order[first]]
         return Scan(hits, floor, ray_ends.astype(np.float32))
+
+
+def depth_edges(z: np.ndarray, step: float) -> np.ndarray:
+    """Pixels whose depth differs from a 4-neighbour's by more than ``step`` times their own.
+
+    A network blurs a depth edge into a ramp, and a sensor's edge pixels mix the two sides
+    ("flying pixels"): either way the points lie in the free space between the surfaces.
+    Missing pixels (0) neither count as neighbours nor are marked.
+    """
+    z = np.asarray(z, np.float32)
+    out = np.zeros(z.shape, bool)
+    for axis in (0, 1):
+        a = z[:-1] if axis == 0 else z[:, :-1]
+        b = z[1:] if axis == 0 else z[:, 1:]
+        d = np.abs(a - b)
+        both = (a > 0) & (b > 0)
+        ea = both & (d > step * a)
+        eb = both & (d > step * b)
+        if axis == 0:
+            out[:-1] |= ea
+            out[1:] |= eb
+        else:
+            out[:, :-1] |= ea
+            out[:, 1:] |= eb
+    return out
 
 
 def _unique_cells(xy: np.ndarray, cell: float) -> np.ndarray:

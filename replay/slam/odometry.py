@@ -24,6 +24,7 @@ METHODS = {
     "intensity": _od.Method.Intensity,
     "hybrid": _od.Method.Hybrid,
 }
+PLANAR = "planar_intensity"  # replay/slam/planar.py: direct photometric alignment in SE(2)
 
 
 def pin_threads() -> None:
@@ -63,20 +64,26 @@ class Odometry:
         depth_max: depth (m) beyond which pixels are ignored.
         iterations: iterations per pyramid level, finest first.
         planar: project estimates to SE(2).
+        depth_outlier, depth_huber: Open3D's depth_outlier_trunc and depth_huber_delta (m).
     """
 
     def __init__(self, camera: PinholeCamera, mount_height: float, strategy: str, depth_max: float,
                  iterations: list[int], planar: bool = True,
-                 fallback_iterations: list[int] | None = None):
+                 fallback_iterations: list[int] | None = None, depth_outlier: float = 0.07,
+                 depth_huber: float = 0.05):
+        self.camera = camera
         self.K = o3c.Tensor(camera.K)
         self.T_bc = base_to_camera_optical(mount_height)
         self.T_cb = np.linalg.inv(self.T_bc)
-        self.method = METHODS[strategy]
+        self.strategy = strategy
+        self.method = METHODS.get(strategy, strategy)
+        self._pyramids: dict[int, tuple[object, object]] = {}
         self.depth_max = float(depth_max)
         self.criteria = [_od.OdometryConvergenceCriteria(int(n)) for n in iterations]
         self.fallback_criteria = [_od.OdometryConvergenceCriteria(int(n))
                                   for n in (fallback_iterations or iterations)]
-        self.params = _od.OdometryLossParams()
+        self.params = _od.OdometryLossParams(depth_outlier_trunc=float(depth_outlier),
+                                             depth_huber_delta=float(depth_huber))
         self.planar = planar
 
     def register(self, source: o3d.t.geometry.RGBDImage, target: o3d.t.geometry.RGBDImage,
@@ -86,9 +93,11 @@ class Odometry:
         Args:
             method: a strategy name overriding the default one (other than the default: run with the fallback iterations).
         """
-        init = self.T_cb @ guess @ self.T_bc
-        meth = self.method if method is None else METHODS[method]
+        meth = self.method if method is None else METHODS.get(method, method)
         crit = self.criteria if meth == self.method else self.fallback_criteria
+        if meth == PLANAR:
+            return self._register_planar(source, target, guess, crit)
+        init = self.T_cb @ guess @ self.T_bc
         try:
             res = _od.rgbd_odometry_multi_scale(source, target, self.K, o3c.Tensor(init), 1.0,
                                                 self.depth_max, crit, meth, self.params)
@@ -101,6 +110,36 @@ class Odometry:
         oop = max(abs(T6[2, 3]), abs(roll), abs(pitch))
         T = se2_to_matrix(*matrix_to_se2(T6)) if self.planar else T6
         return Registration(T, float(res.fitness), float(res.inlier_rmse), float(oop), True)
+
+
+    def _pyramid(self, rgbd: o3d.t.geometry.RGBDImage, levels: int):
+        """The frame's gray and depth pyramid, cached for the last few frames seen: a keyframe
+        is registered against many times. The cache holds the image itself, so an id it
+        keys on cannot be reused by another image while cached."""
+        from replay.slam.planar import Pyramid, gray
+
+        key = id(rgbd)
+        hit = self._pyramids.get(key)
+        if hit is not None and len(hit[1].images) == levels:
+            return hit[1]
+        color = rgbd.color.as_tensor().numpy()
+        depth = rgbd.depth.as_tensor().numpy()[..., 0]
+        pyr = Pyramid(gray(color), depth, levels)
+        if len(self._pyramids) >= 8:
+            self._pyramids.pop(next(iter(self._pyramids)))
+        self._pyramids[key] = (rgbd, pyr)
+        return pyr
+
+    def _register_planar(self, source, target, guess: np.ndarray, crit) -> Registration:
+        from replay.slam.planar import align_planar
+
+        levels = len(crit)
+        iters = [int(c.max_iteration) for c in crit]
+        res = align_planar(self._pyramid(source, levels), self._pyramid(target, levels),
+                           self.camera, matrix_to_se2(guess), self.depth_max, iters)
+        if not res.solved:
+            return Registration(guess.copy(), 0.0, 0.0, 0.0, False)
+        return Registration(se2_to_matrix(res.x, res.y, res.yaw), res.fitness, res.inlier_rmse, 0.0, True)
 
 
 _RAYS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}

@@ -152,7 +152,9 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
         source: the recorded log.
         output: the derived log to write (its final name; the caller makes it atomic), or None.
         overrides: SLAM parameter overrides.
-        depth_source: RGB → depth callable replacing the recorded depth (monocular mode).
+        depth_source: RGB → depth callable replacing the recorded depth (monocular mode). On a
+            log recorded with RGB-D, SLAM then takes the monocular defaults
+            (``replay.slam.config.MONO_DEFAULTS``) under ``overrides``.
         sensor_depth: use the sensor depth even where the log recorded predicted depth.
         depth_label: how the depth source is named in the derived log's metadata.
         check: compare every ``/slam/*`` message with the recorded one and stop at the first
@@ -177,7 +179,12 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
             raise MissingTopicsError(f"{source}: missing required topic(s) {', '.join(missing)}; "
                                      f"has {', '.join(sorted(log.topics)) or 'none'}")
         tree = recorded_config(meta, source)
-        slam_cfg = resolve_slam_config(tree, list(overrides))
+        mono_defaults: list[str] = []
+        if depth_source is not None and tree.get("recorder", {}).get("mode", "rgbd") != "mono":
+            # network depth on an RGB-D log: SLAM as a monocular session runs it, under --set
+            from replay.slam.config import MONO_DEFAULTS
+            mono_defaults = [f"{k}={v!r}" for k, v in MONO_DEFAULTS.items()]
+        slam_cfg = resolve_slam_config(tree, mono_defaults + list(overrides))
         camera = log.camera()
         static = log.first("/tf_static") if "/tf_static" in log.topics else []
         slam = Slam(slam_cfg, camera, mount_height=_mount_height(static, tree), depth_source=depth_source)

@@ -55,7 +55,8 @@ def test_model_refuses_an_input_size_it_cannot_take():
 def test_losses_and_metrics_ignore_missing_pixels():
     t = torch.tensor([[2.0, 0.0], [4.0, 1.0]])
     p = torch.tensor([[2.0, 99.0], [4.0, 1.0]])
-    assert float(berhu(p, t)) == 0.0 and float(silog(p, t)) < 1e-3 and float(logl1(p, t)) == 0.0
+    # silog's floor is the ε under its root, 10·√1e-8 = 1e-3, which float32 rounds either way
+    assert float(berhu(p, t)) == 0.0 and float(silog(p, t)) < 1.01e-3 and float(logl1(p, t)) == 0.0
     # logl1 is the mean |log ratio| over the valid pixels: twice too far and half as far weigh alike
     q = torch.tensor([[4.0, 99.0], [2.0, 1.0]])
     assert float(logl1(q, t)) == pytest.approx(2 * np.log(2.0) / 3)

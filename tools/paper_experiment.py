@@ -194,7 +194,8 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
                 L += [f"{len(early)} of {len(mono_rows)} monocular sessions ended with exploration reported done, after "
                       f"{min(r['duration_s'] for r in early):.0f}–{max(r['duration_s'] for r in early):.0f} s "
                       f"with {min(r['path_length_m'] for r in early):.1f}–{max(r['path_length_m'] for r in early):.1f} m "
-                      "driven (see the discussion above).", ""]
+                      f"driven; of the RGB-D sessions on the same scenes, "
+                      f"{sum(r['duration_s'] < r['planned_s'] - 0.5 for r in ref_rows)} of {len(ref_rows)}.", ""]
     else:
         L.append("Not run in this report (no --mono-ckpt).")
     if depth_results.exists():
@@ -232,45 +233,44 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
 
 DISCUSSION = """Why, as far as we can tell (this paragraph is the one hand-written part; it holds no numbers):
 
-- The small flats are where the enhancements show most clearly here. Base and bump report
-  exploration done in several small flats while a room is still unseen; expand and orient
-  explore those flats to the end, orient every one of them, and finish sooner. Replaying
-  bench31/12's base log through the explorer shows why it stopped. The path follower turned
-  left and right on the spot until the progress timeout, because its target waypoint
-  alternated between two path points as the SLAM position moved by millimetres. The goal was
-  then blacklisted, and its frontier was the one into the unseen room. This livelock is a
-  follower fault, not part of the method, and is still to be fixed; on other maps and paths
-  the enhanced variants happen to avoid it.
+- The small flats are where the enhancements show most clearly here: each one finishes more of
+  them, and sooner. Orient explores almost every small flat to the end.
+- Two faults of the exploration loop, not of the method, made base and bump report exploration
+  done in small flats with a room still unseen, and they are fixed in the runs above. The path
+  follower turned left and right on the spot until the progress timeout: SLAM's position moves
+  by millimetres while the robot turns, and the planner's path from there started alternately
+  with two points on either side of the heading (bench31/12, base). A turn in place now keeps
+  the point it started toward. And a goal that one replan could not reach was blacklisted at
+  once, so a wall drawn across a doorway for a single map update hid the frontier behind it for
+  good; such a goal is now dropped and the frontiers are ranked again, and it is blacklisted
+  only when another goal can be reached (explore_lite's rule).
 - Bump detection does what the paper built it for. In several large flats the base robot runs
   into an obstacle that its map does not hold where the body meets it, and pushes against it
   for minutes, often until the session ends: the logged true pose stands still while forward is
   commanded (one bump, a short path). With the detector it marks the spot, turns away and goes
   on, so it covers more of the large flats than base.
-- Obstacle expanding, and orient stacked on it, collide far less often (the bumps column) and
-  lose tracking less often. But in large flats, pooling to 0.1 m and growing the obstacles by a
-  cell breaks the long frontiers along noisy walls into pieces shorter than the minimum
-  frontier size. The explorer then runs out of frontiers and reports exploration done while
-  rooms are still unseen (replaying bench31/22's logged map through the explorer finds only
-  such pieces at the end). So in large flats they cover less than bump alone, where the paper
-  has them ahead.
-- The path-and-turn cost (orient) recovers part of that: with path lengths it does not pick
-  frontiers that are near in a straight line but far round the walls.
-- Our tracking losses fall with expand and orient, as the paper's do, though in total they are
-  larger than the paper's per-variant figures. Our SLAM still loses track on turns in long
-  striped corridors of the large flats. RTAB-Map with its feature odometry, in the paper's
-  Habitat scenes, fails in other places. Our count is of loss events as our SLAM defines them
-  (a relapse within a second of a relocalisation is the same event).
+- Obstacle expanding, and orient stacked on it, collide far less often (the bumps column). But
+  in large flats, pooling to 0.1 m and growing the obstacles by a cell breaks the long frontiers
+  along noisy walls into pieces shorter than the minimum frontier size. The explorer then runs
+  out of frontiers and reports exploration done while rooms are still unseen (replaying
+  bench31/22's logged map through the explorer finds only such pieces at the end). So in large
+  flats they cover less than bump alone, where the paper has them ahead.
+- Tracking losses do not fall with the enhancements here as the paper's do. Orient loses track
+  most often, in the large flats, spread over most of them; I have not traced why. Our SLAM
+  loses track on turns in long striped corridors of the large flats, where RTAB-Map with its
+  feature odometry, in the paper's Habitat scenes, fails in other places. Our count is of loss
+  events as our SLAM defines them (a relapse within a second of a relocalisation is the same
+  event).
 - The average finish time counts an unfinished session at its full length, as the paper's does,
   so it follows the finished count.
 - Large-scene coverage is below the paper's for every variant. Wrong registrations on turns in
   long corridors rotate parts of the map in the largest flats and hide frontiers behind ghost
   walls; the drift-aware columns (aligned coverage, IoU) show where.
 - With one repeat per scene, differences of one scene are within noise.
-- Monocular mode: relative coverage counts every known cell, and predicted depth also fills in
-  space that is not there, so the aligned coverage is the fairer comparison. Most monocular
-  sessions end early with exploration reported done: the network draws a narrow doorway, with the
-  far room behind it, as a wall, so the first look-around closes the rooms and corridors in the
-  SLAM map and no frontier is left. Odometry on predicted depth also underestimates forward motion.
+- Monocular mode: SLAM runs with the monocular defaults (planar photometric odometry, looser
+  depth thresholds, a higher floor band and an edge filter for the grid; docs/slam.md). Relative
+  coverage counts every known cell, and predicted depth also fills in space that is not there
+  (beyond walls, in small flats above all), so the aligned coverage is the fairer comparison.
   The network was trained at the scale a CPU affords here (docs/depth.md)."""
 
 

@@ -111,7 +111,6 @@ class Odometry:
         T = se2_to_matrix(*matrix_to_se2(T6)) if self.planar else T6
         return Registration(T, float(res.fitness), float(res.inlier_rmse), float(oop), True)
 
-
     def _pyramid(self, rgbd: o3d.t.geometry.RGBDImage, levels: int):
         """The frame's gray and depth pyramid, cached for the last few frames seen: a keyframe
         is registered against many times. The cache holds the image itself, so an id it
@@ -120,7 +119,7 @@ class Odometry:
 
         key = id(rgbd)
         hit = self._pyramids.get(key)
-        if hit is not None and len(hit[1].images) == levels:
+        if hit is not None and len(hit[1].images) >= levels:
             return hit[1]
         color = rgbd.color.as_tensor().numpy()
         depth = rgbd.depth.as_tensor().numpy()[..., 0]

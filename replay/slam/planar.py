@@ -119,12 +119,11 @@ def align_planar(source: Pyramid, target: Pyramid, camera: PinholeCamera,
             u = cx - fx * qy / qx_s
             v = cy + fy * Zh / qx_s
             inside = front & (u >= 0) & (u <= w - 1.001) & (v >= 0) & (v <= h - 1.001)
-            n_in = int(inside.sum())
-            if n_in < 30:
+            if int(inside.sum()) < 30:
                 solved = False
                 break
             ui, vi = u[inside], v[inside]
-            qxi, qyi, dXi, dYi, Zi = qx_s[inside], qy[inside], dX[inside], dY[inside], Zh[inside]
+            qxi, qyi, Zi = qx_s[inside], qy[inside], Zh[inside]
             r = _bilinear(cur, ui, vi) - iref[inside]
             gu = _bilinear(gx, ui, vi)
             gv = _bilinear(gy, ui, vi)
@@ -151,5 +150,4 @@ def align_planar(source: Pyramid, target: Pyramid, camera: PinholeCamera,
             solved = True
             if abs(delta[0]) + abs(delta[1]) < 1e-5 and abs(delta[2]) < 1e-6:
                 break
-        del dX, dY
     return PlanarResult(x, y, math.atan2(math.sin(th), math.cos(th)), fitness, rmse, solved)

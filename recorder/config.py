@@ -12,12 +12,9 @@ from pathlib import Path
 
 from recorder.agent.config import ExploreConfig, FollowerConfig, PlannerConfig
 from replay.config import ConfigError, apply_overrides, from_toml, param, to_toml
-from replay.slam.config import MONO_DEFAULTS, SlamConfig
+from replay.slam.config import MONO_DEFAULTS, SlamConfig, mono_overrides
 
 VARIANTS = ("base", "bump", "expand", "orient")
-
-# the monocular mode's SLAM defaults (replay/slam/config.py says why each is set)
-MONO_SLAM_DEFAULTS = MONO_DEFAULTS
 
 
 @dataclass
@@ -111,7 +108,7 @@ def variant_explore(variant: str) -> ExploreConfig:
 def make_config(variant: str = "orient", overrides: list[str] | None = None,
                 toml_path: str | Path | None = None) -> Config:
     """Resolve a configuration: variant preset, the monocular mode's SLAM defaults
-    (:data:`MONO_SLAM_DEFAULTS`, when ``recorder.mode`` resolves to ``mono``), then a TOML
+    (``replay.slam.config.MONO_DEFAULTS``, when ``recorder.mode`` resolves to ``mono``), then a TOML
     file, then ``--set`` overrides.
 
     Args:
@@ -125,35 +122,38 @@ def make_config(variant: str = "orient", overrides: list[str] | None = None,
     Raises:
         ConfigError: anything invalid, naming the key.
     """
-    cfg = _resolve(variant, [], overrides, toml_path)
+    flat = _read_toml(toml_path) if toml_path is not None else []
+    cfg = _resolve(variant, [], flat, overrides)
     if cfg.recorder.mode == "mono":
-        mono = [f"slam.{k}={v!r}" for k, v in MONO_SLAM_DEFAULTS.items()]
-        cfg = _resolve(variant, mono, overrides, toml_path)
+        # the mode is known only once everything is applied; then apply it all again on top of
+        # the monocular defaults, so that the file and --set still win
+        cfg = _resolve(variant, mono_overrides("slam."), flat, overrides)
     return cfg
 
 
-def _resolve(variant: str, defaults: list[str], overrides: list[str] | None,
-             toml_path: str | Path | None) -> Config:
+def _resolve(variant: str, defaults: list[str], flat: list[str], overrides: list[str] | None) -> Config:
     cfg = Config(explore=variant_explore(variant))
     cfg.recorder.variant = variant
-    if defaults:
-        cfg = apply_overrides(cfg, defaults)
-    if toml_path is not None:
-        p = Path(toml_path)
-        try:
-            text = p.read_text()
-        except OSError as err:
-            raise ConfigError(f"cannot read configuration {p}: {err.strerror}") from err
-        import tomllib
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as err:
-            raise ConfigError(f"{p}: not valid TOML: {err}") from err
-        flat = list(_flatten(data))
-        cfg = apply_overrides(cfg, flat)
-    if overrides:
-        cfg = apply_overrides(cfg, overrides)
+    for layer in (defaults, flat, overrides):
+        if layer:
+            cfg = apply_overrides(cfg, layer)
     return cfg
+
+
+def _read_toml(toml_path: str | Path) -> list[str]:
+    """A TOML file of overrides as ``section.key=value`` strings."""
+    import tomllib
+
+    p = Path(toml_path)
+    try:
+        text = p.read_text()
+    except OSError as err:
+        raise ConfigError(f"cannot read configuration {p}: {err.strerror}") from err
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{p}: not valid TOML: {err}") from err
+    return list(_flatten(data))
 
 
 def _flatten(d: dict, prefix: str = ""):
@@ -183,5 +183,5 @@ def config_from_toml(text: str) -> Config:
     return from_toml(Config, text)
 
 
-__all__ = ["Config", "ConfigError", "VARIANTS", "MONO_SLAM_DEFAULTS", "make_config", "variant_explore",
+__all__ = ["Config", "ConfigError", "VARIANTS", "MONO_DEFAULTS", "make_config", "variant_explore",
            "config_to_toml", "config_from_toml", "dataclasses"]

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from recorder.config import MONO_SLAM_DEFAULTS, VARIANTS, Config, config_from_toml, config_to_toml, make_config
+from recorder.config import MONO_DEFAULTS, VARIANTS, Config, config_from_toml, config_to_toml, make_config
 from replay.config import ConfigError, to_dict
 
 
@@ -83,8 +83,8 @@ def test_default_tree_has_every_section():
 def test_mono_mode_takes_its_slam_defaults_and_explicit_settings_win(tmp_path):
     rgbd = make_config("orient")
     mono = make_config("orient", ["recorder.mode=mono"])
-    assert MONO_SLAM_DEFAULTS, "the monocular mode has SLAM defaults of its own"
-    for key, value in MONO_SLAM_DEFAULTS.items():
+    assert MONO_DEFAULTS, "the monocular mode has SLAM defaults of its own"
+    for key, value in MONO_DEFAULTS.items():
         assert to_dict(mono.slam)[key] == value
         assert to_dict(rgbd.slam)[key] != value, f"{key}: the RGB-D default is left as it is"
     # only the keys named change

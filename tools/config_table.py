@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from recorder.config import MONO_SLAM_DEFAULTS, Config, variant_explore, VARIANTS
+from recorder.config import MONO_DEFAULTS, Config, variant_explore, VARIANTS
 from replay.config import describe, to_dict
 
 
@@ -32,7 +32,7 @@ def render() -> str:
               "Set under the TOML file and `--set`, which win; also taken by `vslam-replay slam",
               "--depth net:CKPT` on a log recorded with RGB-D. docs/depth.md says why each is set.", "",
               "| key | RGB-D | monocular |", "|---|---|---|"]
-    for k, v in MONO_SLAM_DEFAULTS.items():
+    for k, v in MONO_DEFAULTS.items():
         lines.append(f"| `slam.{k}` | `{rgbd[k]!r}` | `{v!r}` |")
     return "\n".join(lines) + "\n"
 

@@ -37,7 +37,7 @@ class PathFollower:
         self._phase_start = 0.0
         self._resume = self.mode
         self._turn_to: tuple[float, float] | None = None  # the target of the turn in place under way
-        self._turn_goal: tuple[float, float] | None = None  # the end of the path it was taken from
+        self._turn_goal: tuple[float, float] = (0.0, 0.0)  # the end of the path it was taken from
 
     def _phases(self) -> tuple[tuple[Action, float], ...]:
         half = math.pi / self.turn_rate
@@ -110,7 +110,7 @@ class PathFollower:
             return Action.STAY
         goal = (float(path[-1][0]), float(path[-1][1]))
         lock = self._turn_to
-        if lock is not None and self._turn_goal is not None and \
+        if lock is not None and \
                 math.hypot(goal[0] - self._turn_goal[0], goal[1] - self._turn_goal[1]) <= tol and \
                 math.hypot(lock[0] - x, lock[1] - y) > tol:
             target = lock

@@ -171,3 +171,8 @@ MONO_DEFAULTS = {
     "Grid/OccupiedRatio": 1.0,
     "Grid/DepthEdgeStep": 0.1,
 }
+
+
+def mono_overrides(prefix: str = "") -> list[str]:
+    """:data:`MONO_DEFAULTS` as override strings (``prefix`` ``slam.`` for the recorder's tree)."""
+    return [f"{prefix}{k}={v!r}" for k, v in MONO_DEFAULTS.items()]

@@ -75,7 +75,6 @@ class Odometry:
         self.K = o3c.Tensor(camera.K)
         self.T_bc = base_to_camera_optical(mount_height)
         self.T_cb = np.linalg.inv(self.T_bc)
-        self.strategy = strategy
         self.method = METHODS.get(strategy, strategy)
         self._pyramids: dict[int, tuple[object, object]] = {}
         self.depth_max = float(depth_max)

@@ -76,12 +76,12 @@ def align_planar(source: Pyramid, target: Pyramid, camera: PinholeCamera,
                  huber: float = 0.05, min_gradient: float = 0.01) -> PlanarResult:
     """The planar pose (x, y, yaw) of the source base_link in the target base_link.
 
+    The camera sits above base_link's origin with a level optical axis
+    (:func:`~replay.geometry.base_to_camera_optical`), so its height does not enter.
+
     Args:
         source, target: pyramids of the current and the reference frame (the target's with depth).
         camera: intrinsics at level 0.
-
-    The camera sits above base_link's origin with a level optical axis
-    (:func:`~replay.geometry.base_to_camera_optical`), so its height does not enter.
         guess: the starting pose.
         depth_max: reference pixels deeper than this are not used.
         iterations: Gauss-Newton iterations per level, finest first (as Open3D's).

@@ -182,8 +182,8 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
         mono_defaults: list[str] = []
         if depth_source is not None and tree.get("recorder", {}).get("mode", "rgbd") != "mono":
             # network depth on an RGB-D log: SLAM as a monocular session runs it, under --set
-            from replay.slam.config import MONO_DEFAULTS
-            mono_defaults = [f"{k}={v!r}" for k, v in MONO_DEFAULTS.items()]
+            from replay.slam.config import mono_overrides
+            mono_defaults = mono_overrides()
         slam_cfg = resolve_slam_config(tree, mono_defaults + list(overrides))
         camera = log.camera()
         static = log.first("/tf_static") if "/tf_static" in log.topics else []

@@ -15,6 +15,7 @@ from replay.config import ConfigError, apply_overrides, from_toml, param, to_tom
 from replay.slam.config import MONO_DEFAULTS, SlamConfig, mono_overrides
 
 VARIANTS = ("base", "bump", "expand", "orient")
+LOCALISATIONS = ("slam", "oracle")
 
 
 @dataclass
@@ -58,6 +59,9 @@ class RecorderConfig:
 
     variant: str = param("orient", "exploration variant (cumulative presets)", choices=VARIANTS)
     mode: str = param("rgbd", "depth source for SLAM", choices=("rgbd", "mono"))
+    localisation: str = param("slam", "the agent's pose: slam (estimated from the images) or oracle (the "
+                              "logged true pose, an ablation; the grid is still built from depth)",
+                              choices=LOCALISATIONS)
     duration: float = param(240.0, "session length (simulated s)", range=(0.1, 36000.0))
     map_rate: float = param(1.0, "/slam/map output rate (Hz)", range=(0.01, 100.0))
     chunk_seconds: float = param(1.0, "close a log chunk at least this often (log time, s)",

@@ -9,6 +9,7 @@ and is never an input to SLAM or the agent.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -50,11 +51,12 @@ class SessionResult:
     interrupted: bool
     ticks: int
     bumps: int
+    end_reason: str = "duration"
     timings: dict[str, float] = field(default_factory=dict)
 
     def summary(self) -> str:
         """The one-line summary ``vslam-record session`` prints."""
-        state = "done" if self.done else ("interrupted" if self.interrupted else "not done")
+        state = f"done ({self.end_reason})" if self.done else ("interrupted" if self.interrupted else "not done")
         return (f"{self.scene} {self.variant} seed {self.seed}: {self.duration_s:.1f} s, "
                 f"relative coverage {100 * self.coverage_rel:.1f} %, tracking losses {self.losses}, "
                 f"exploration {state}")
@@ -86,6 +88,11 @@ def _twist_of(action: Action, cfg: Config):
         w = math.radians(cfg.robot.turn_speed_deg)
         return Twist(linear_x=0.0, angular_z=w if action == Action.LEFT else -w)
     return Twist()
+
+
+def _string(text: str):
+    from replay.log import types as T
+    return T.typestore().types[T.STRING](data=text)
 
 
 class Session:
@@ -127,6 +134,7 @@ class Session:
         """
         from recorder.agent.explorer import Explorer
         from replay.slam import Slam
+        from replay.slam.oracle import OracleSlam, logged_pose_matrix, logged_transform_matrix
 
         cfg = self.cfg
         rec = cfg.recorder
@@ -138,10 +146,17 @@ class Session:
             world.set_pose(*start)
             # in mono mode the session runs the network itself, so that the predicted depth
             # SLAM consumes is the depth that is logged (and replays bit for bit)
-            slam = Slam(cfg.slam, world.camera, mount_height=cfg.camera.mount_height)
+            oracle = rec.localisation == "oracle"
+            if oracle:
+                # the ablation: the true pose as the log holds it (so a replay feeds the same
+                # bits), the grid built by SLAM's mapping from depth
+                T_world_map = logged_transform_matrix("world", "map", se2_to_matrix(*start))
+                slam = OracleSlam(cfg.slam, world.camera, cfg.camera.mount_height, T_world_map)
+            else:
+                slam = Slam(cfg.slam, world.camera, mount_height=cfg.camera.mount_height)
             agent = Explorer(cfg.explore, cfg.planner, cfg.follower,
                              turn_rate=math.radians(cfg.robot.turn_speed_deg))
-            logged = {"frontiers": None, "plan": None}
+            logged = {"frontiers": None, "plan": None, "mode": None}
             if write_log:
                 writer = self._open_log(out_path, world, start)
             dt_ns = int(round(NS / cfg.sim.control_rate))
@@ -170,7 +185,11 @@ class Session:
                 if self.depth_source is not None:
                     predicted = np.ascontiguousarray(self.depth_source(rgb), dtype=np.float32)
                 t1 = time.perf_counter()
-                out = slam.step(rgb, depth if predicted is None else predicted, t_ns)
+                if oracle:
+                    out = slam.step(rgb, depth if predicted is None else predicted, t_ns,
+                                    logged_pose_matrix(*world.pose))
+                else:
+                    out = slam.step(rgb, depth if predicted is None else predicted, t_ns)
                 t2 = time.perf_counter()
                 if out.grid is not None:
                     grid = out.grid
@@ -190,24 +209,26 @@ class Session:
                 if bar is not None and tick % 10 == 9:
                     bar.update(1.0)
                 # done: once the look-around is over, no frontier is left (explore_lite), or
-                # none has been reachable for stall_timeout
-                t_s = t_ns / NS
-                if grid is not None and agent.mode == "follow" and not out.lost and (
-                        agent.finished or agent.stalled_for(t_s) >= cfg.explore.stall_timeout):
+                # every one left was blacklisted after a recovery
+                if grid is not None and agent.mode == "follow" and not out.lost and agent.finished:
                     done = True
                     break
             ticks = tick + 1 if n_ticks and not interrupted else tick
+            end_reason = agent.end_reason if done else ("interrupted" if interrupted else "duration")
             if bar is not None:
                 bar.close()
             cov = coverage_rel(grid, self.gt) if grid is not None else 0.0
             result = SessionResult(path=Path(out_path) if writer is not None else None, scene=self.spec.id,
                                    variant=rec.variant, seed=self.seed, duration_s=ticks * dt_ns / NS,
                                    coverage_rel=cov, losses=losses, done=done, interrupted=interrupted,
-                                   ticks=ticks, bumps=world.bumps, timings=timings)
+                                   ticks=ticks, bumps=world.bumps, end_reason=end_reason, timings=timings)
             if writer is not None:
                 self._guard(writer.add_metadata, "result", {
                     "duration_s": result.duration_s, "coverage_rel": round(cov, 6), "losses": losses,
-                    "done": done, "interrupted": interrupted, "ticks": ticks})
+                    "done": done, "interrupted": interrupted, "ticks": ticks, "end_reason": end_reason,
+                    "recoveries": agent.recoveries,
+                    "blacklist": json.dumps([[round(x, 6), round(y, 6), why] for (x, y), why
+                                             in zip(agent.blacklist, agent.blacklist_why)])})
                 self._guard(writer.close)
             return result
         except BaseException:
@@ -246,6 +267,7 @@ class Session:
             raise SessionError(str(err)) from err
         self._guard(writer.add_metadata, "session", {
             "scene": self.spec.id, "variant": cfg.recorder.variant, "mode": cfg.recorder.mode,
+            "localisation": cfg.recorder.localisation,
             "seed": str(self.seed), "duration_s": cfg.recorder.duration,
             "control_rate_hz": cfg.sim.control_rate})
         self._guard(writer.add_metadata, "scene", {"spec": self.spec.to_json()})
@@ -282,9 +304,9 @@ class Session:
             for topic, value in slam_messages(out):
                 w(topic, value, t_ns)
             # frontiers and goal at the re-evaluation rate (1 Hz), the plan at the replanning rate (5 Hz)
-            if agent.frontiers is not logged["frontiers"] and agent.map is not None:
+            if agent.frontiers is not logged["frontiers"] and agent.frontier_map is not None:
                 logged["frontiers"] = agent.frontiers
-                res, org = agent.map.resolution, agent.map.origin
+                res, org = agent.frontier_map.resolution, agent.frontier_map.origin
                 markers = []
                 for i, sf in enumerate(agent.frontiers):
                     cells = np.asarray(sf.frontier.cells, dtype=float).reshape(-1, 2)
@@ -295,6 +317,9 @@ class Session:
                 w("/explore/frontiers", markers, t_ns)
                 if agent.goal is not None:
                     w("/explore/goal", Pose(matrix=se2_to_matrix(agent.goal[0], agent.goal[1], 0.0)), t_ns)
+            if agent.mode != logged["mode"]:
+                logged["mode"] = agent.mode
+                w("/explore/mode", _string(agent.mode), t_ns)
             if agent.plan is not logged["plan"]:
                 logged["plan"] = agent.plan
                 pts = np.asarray(agent.path if agent.path else [], dtype=float).reshape(-1, 2)

@@ -52,10 +52,19 @@ def test_a_bump_mark_is_forgotten_after_its_lifetime():
     assert not b.expire(30.0)          # nothing left to forget
 
 
-def test_a_turn_restarts_the_bump_window():
+def test_pushing_in_bursts_between_turns_is_a_bump_and_moving_restarts_the_window():
+    # the follower pushes half a second, turns a step, pushes again: forward time adds up
     b = BumpDetector()
-    acts = [Action.FORWARD] * 6 + [Action.LEFT] + [Action.FORWARD] * 6
-    assert all(b.step(k * DT, a, (0.0, 0.0, 0.0)) is None for k, a in enumerate(acts))
+    acts = [Action.FORWARD] * 6 + [Action.LEFT] * 3 + [Action.FORWARD] * 6
+    marks = [b.step(round(k * DT, 6), a, (0.0, 0.0, 0.0)) for k, a in enumerate(acts)]
+    assert marks[:9] == [None] * 9 and any(m is not None for m in marks[9:])
+    # the same bursts with the robot getting somewhere in between: no bump
+    b = BumpDetector()
+    x = 0.0
+    for k, a in enumerate(acts):
+        if k == 7:
+            x += 0.1   # it moved 10 cm (more than min_motion) during the turn
+        assert b.step(round(k * DT, 6), a, (x, 0.0, 0.0)) is None
 
 
 # -- follower ----------------------------------------------------------------------
@@ -197,21 +206,42 @@ def test_bump_mark_leaves_the_exploration_map_after_its_lifetime_without_a_new_s
     assert ex.bump_marks == [] and ex.map.data[r, c] == g.data[r, c] == FREE
 
 
-def test_bump_marks_that_cut_the_robot_off_are_forgotten_and_no_goal_is_blacklisted():
+def test_a_cut_off_robot_turns_then_forgets_its_bump_marks_and_blacklists_nothing():
     # the robot caught a door frame: its bump mark lies ahead in the doorway, the only way on
     ex = Explorer(variant_explore("bump"), PlannerConfig(), FollowerConfig(look_around=False), TURN)
     g = doorway_map(16)
     pose = (1.7, 1.5, 0.0)                     # facing the doorway, 0.3 m before it
     ex.bump.marks.append((2.05, 1.5))
     ex.bump._made.append(0.0)
-    ex.step(g, pose, True, 0.5)
+    # first recovery: a 360° turn in place to refresh the map, the mark kept
+    assert ex.step(g, pose, True, 0.5) == Action.LEFT
+    assert ex.mode == "refresh" and ex.bump_marks and ex.blacklist == [] and not ex.finished
+    t, acts = 0.5, []
+    while t < 19.0 and ex.goal is None:
+        t = round(t + DT, 6)
+        acts.append(ex.step(g, pose, True, t))
+    # the turn took 12 s; stall_timeout (2 s) after it the marks were forgotten (before their
+    # 20 s lifetime) and the doorway was open again
+    assert acts[:110] == [Action.LEFT] * 110 and 14.0 <= t <= 16.0
     assert ex.bump_marks == [] and ex.goal is not None and ex.plan.ok and ex.blacklist == []
-    # with the marks kept (no bump variant has them), a cut-off robot blacklists nothing
-    d = g.data.copy()
+    assert ex.recoveries == 1
+
+
+def test_frontiers_still_unreachable_after_the_recovery_are_blacklisted_and_end_it_walled_off():
+    d = doorway_map(16).data.copy()
     d[28:33, 40:42] = OCCUPIED                 # a wall across the doorway (SLAM drew one)
     ex = Explorer(variant_explore("base"), PlannerConfig(), FollowerConfig(look_around=False), TURN)
-    ex.step(OccupancyGrid(d, 0.05, (0.0, 0.0)), pose, True, 0.0)
-    assert not ex.plan.ok and ex.blacklist == [] and not ex.finished and ex.stalled_for(0.0) == 0.0
+    g = OccupancyGrid(d, 0.05, (0.0, 0.0))
+    pose = (1.7, 1.5, 0.0)
+    ex.step(g, pose, True, 0.0)
+    assert not ex.plan.ok and ex.blacklist == [] and not ex.finished and ex.mode == "refresh"
+    t = 0.0
+    while t < 20.0 and not ex.finished:
+        t = round(t + DT, 6)
+        ex.step(g, pose, True, t)
+    assert ex.finished and ex.end_reason == "walled_off"
+    assert ex.blacklist and set(ex.blacklist_why) == {"walled_off"}
+    assert 14.0 <= t <= 16.0                   # the 12 s turn, stall_timeout (2 s), one evaluation
 
 
 def doorway_map(width_cells: int) -> OccupancyGrid:

@@ -7,7 +7,6 @@ finds obstacles the camera cannot see (a low box in front of a tall robot).
 from __future__ import annotations
 
 import math
-from collections import deque
 
 from recorder.agent.actions import Action
 
@@ -33,8 +32,9 @@ class BumpDetector:
         self.ttl = float(ttl)
         self.marks: list[tuple[float, float]] = []   # world (x, y), oldest first
         self._made: list[float] = []                  # when each mark was made (s)
-        self._hist: deque[tuple[float, float, float]] = deque()  # (t, x, y) since forward began
-        self._prev: tuple[float, float, float] | None = None
+        self._anchor: tuple[float, float] | None = None   # where the robot last moved from
+        self._fwd = 0.0                                   # forward time since then (s)
+        self._prev: float | None = None                   # time of the previous step
 
     def expire(self, t: float) -> bool:
         """Forget the marks older than ``ttl`` at time ``t``; returns whether any went."""
@@ -52,12 +52,19 @@ class BumpDetector:
 
     def reset(self) -> None:
         """Forget the motion history (marks are kept)."""
-        self._hist.clear()
+        self._anchor = None
+        self._fwd = 0.0
         self._prev = None
 
     def step(self, t: float, commanded: Action, pose: tuple[float, float, float],
              tracking_ok: bool = True) -> tuple[float, float] | None:
         """Feed one control step.
+
+        Forward time is summed over the forward steps since the robot last moved
+        ``min_motion``, with the turns in place between them left out: a follower that
+        pushes for half a second, turns a few degrees and pushes again is as stuck as one
+        that pushes for a second, and the old rule (a second of forward without a break)
+        never fired on it (bench31/03 orient pushed a low obstacle for 30 s).
 
         Args:
             t: time of ``pose`` (s).
@@ -69,22 +76,20 @@ class BumpDetector:
             The new mark (world x, y) when a bump is detected now, else None.
         """
         x, y, yaw = pose
-        prev, self._prev = self._prev, (t, x, y)
-        if not tracking_ok or commanded != Action.FORWARD:
-            self._hist.clear()
+        prev, self._prev = self._prev, t
+        if not tracking_ok:
+            self._anchor, self._fwd = None, 0.0
             return None
-        if not self._hist and prev is not None:
-            self._hist.append(prev)  # where the robot was when this forward run was commanded
-        self._hist.append((t, x, y))
-        cut = t - self.window + 1e-6
-        while len(self._hist) > 1 and self._hist[1][0] <= cut:
-            self._hist.popleft()
-        t0, x0, y0 = self._hist[0]
-        if t0 > cut or math.hypot(x - x0, y - y0) >= self.min_motion:
+        if self._anchor is None or math.hypot(x - self._anchor[0], y - self._anchor[1]) >= self.min_motion:
+            self._anchor, self._fwd = (x, y), 0.0
+            return None
+        if commanded != Action.FORWARD or prev is None:
+            return None
+        self._fwd += t - prev
+        if self._fwd < self.window - 1e-6:
             return None
         mark = (x + self.ahead * math.cos(yaw), y + self.ahead * math.sin(yaw))
         self.marks.append(mark)
         self._made.append(t)
-        self._hist.clear()
-        self._hist.append((t, x, y))  # the next bump needs another full window
+        self._anchor, self._fwd = (x, y), 0.0   # the next bump needs another full window
         return mark

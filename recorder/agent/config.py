@@ -19,10 +19,18 @@ class ExploreConfig:
     min_frontier_size: float = param(0.75, "frontiers shorter than this (m) are ignored",
                                      range=(0.0, None))
     planner_frequency: float = param(1.0, "frontier re-evaluation rate (Hz)", range=(0.01, 100.0))
-    stall_timeout: float = param(10.0, "exploration ends when no frontier has been reachable this long (s)",
-                                 range=(0.1, None))
+    stall_timeout: float = param(2.0, "after the recovery turn, frontiers still unreachable this long (s) "
+                                 "are blacklisted", range=(0.0, None))
     progress_timeout: float = param(30.0, "blacklist a goal after this long without progress (s)",
                                     range=(0.1, None))
+    progress_min: float = param(0.1, "progress: the planned path to the goal got this much shorter than "
+                                "its best so far (m)", range=(0.0, None))
+    progress_radius: float = param(0.5, "goals this close share one progress clock (m), so goals that "
+                                   "alternate cannot reset each other's", range=(0.0, None))
+    goal_switch_margin: float = param(1.0, "the goal changes only to a frontier cheaper by this much "
+                                      "(cost units)", range=(0.0, None))
+    frontier_map: str = param("slam", "where frontiers are found: the SLAM map with bump marks, or the "
+                              "post-processed planning map (expand's pooled map)", choices=("slam", "planning"))
     use_path_cost: bool = param(False, "orient: cost uses planned path length, not straight distance")
     expand: bool = param(False, "expand: max-pool to 0.1 m and grow obstacles by one cell")
     bump: bool = param(False, "bump: mark the cell ahead occupied when forward makes no progress")

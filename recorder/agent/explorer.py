@@ -45,7 +45,14 @@ class Explorer:
     ``goal`` (x, y) or None, ``frontiers`` (list of :class:`ScoredFrontier`),
     ``path`` (world points, robot → goal), ``plan`` (the last :class:`Plan`),
     ``map`` (the exploration map the planner saw), ``bump_marks``, ``blacklist``,
-    ``finished`` (the last evaluation found nothing to explore) and ``mode``.
+    ``blacklist_why`` (why each entry is there), ``finished`` (the last evaluation found
+    nothing left to explore), ``end_reason`` (why) and ``mode``.
+
+    End reasons: ``explored`` (no frontier cell reachable), ``fragmented`` (frontier cells,
+    but every group shorter than ``min_frontier_size``), ``blacklisted`` (frontiers of the
+    minimum size left, each blacklisted after ``progress_timeout`` without progress),
+    ``walled_off`` (left, and unreachable after the recovery: forgotten bump marks, the
+    tighter clearance bands, a 360° turn to refresh the map; map noise or a real wall).
     """
 
     def __init__(self, explore: ExploreConfig | None = None, planner: PlannerConfig | None = None,
@@ -60,18 +67,26 @@ class Explorer:
         self.frontiers: list[ScoredFrontier] = []
         self.path: list[tuple[float, float]] = []
         self.plan: Plan = Plan.none("not planned yet")
-        self.map: OccupancyGrid | None = None
+        self.map: OccupancyGrid | None = None       # the planning map (post-processed)
+        self.frontier_map: OccupancyGrid | None = None
         self.blacklist: list[tuple[float, float]] = []
+        self.blacklist_why: list[str] = []
         self.finished = False
+        self.end_reason: str | None = None
         self.stalled_since: float | None = None
+        self.recoveries = 0
         self._raw: OccupancyGrid | None = None
+        self._stamped: OccupancyGrid | None = None
+        self._bands: list[tuple[OccupancyGrid, float]] = []
         self._pmaps: list[PlanningMap | None] = []
         self._last_action = Action.STAY
         self._next_eval = -math.inf
         self._next_plan = -math.inf
-        self._progress_t = 0.0
-        self._progress_d = math.inf
-        self._progress_goal: tuple[float, float] | None = None
+        # progress clocks: [goal, time of the last progress, best path length], kept across
+        # goal changes, so that goals that alternate cannot reset each other's clock
+        self._progress: list[list] = []
+        self._recovery_end: float | None = None   # when the recovery turn ended (stall clock)
+        self._recovered = False                   # a recovery ran since a goal was last reachable
 
     @property
     def bump_marks(self) -> list[tuple[float, float]]:
@@ -122,88 +137,153 @@ class Explorer:
         g = self._raw
         if self.cfg.bump and self.bump.marks:
             g = stamp_occupied(g, self.bump.marks)
+        self._stamped = g
         self.map = expand(g) if self.cfg.expand else g
-        # one planning map per clearance band, widest first; the tighter ones are built
-        # only when a goal needs them
-        self._pmaps = [None] * len(self._inflations())
+        self.frontier_map = g if self.cfg.frontier_map == "slam" else self.map
+        # planning bands, widest first; the tighter ones are built only when a goal needs them
+        self._bands = self._band_list()
+        self._pmaps = [None] * len(self._bands)
 
-    def _inflations(self) -> list[float]:
-        """Planning clearances from obstacles, tried in this order: the robot's radius plus
-        ``clearance``, then the radius alone.  Each is less what ``expand`` already grew the
-        obstacles by (one cell of the pooled map), so the two do not add up.  Without the
-        margin an any-angle path grazes the inflated corner of a door frame, and a few
-        centimetres of SLAM error put the body against it; with it alone, a doorway that a
-        noisy wall narrows in the SLAM map closes."""
+    def _band_list(self) -> list[tuple[OccupancyGrid, float]]:
+        """(map, inflation) of each planning band, tried in this order: the post-processed map
+        with the robot's radius plus ``clearance``, then with the radius alone, then (with
+        ``expand``) the SLAM map itself with the radius.  Inflation on the pooled map is less
+        what ``expand`` already grew the obstacles by (one pooled cell), so the two do not add
+        up.  Without the margin an any-angle path grazes the inflated corner of a door frame,
+        and a few centimetres of SLAM error put the body against it; with it alone, a doorway
+        that a noisy wall narrows in the SLAM map closes.  The last band is where the body
+        physically fits: pooling (occupied wins) and growth close doorways the robot stands in
+        (bench31/25 orient stopped in one at 39 s and reported done)."""
         grown = self.map.resolution if self.cfg.expand else 0.0
         tight = max(0.0, self.pcfg.robot_radius - grown)
         wide = max(0.0, self.pcfg.robot_radius + self.pcfg.clearance - grown)
-        return [wide, tight] if wide > tight else [tight]
+        bands = [(self.map, wide), (self.map, tight)] if wide > tight else [(self.map, tight)]
+        if self.cfg.expand:
+            bands.append((self._stamped, self.pcfg.robot_radius))
+        return bands
 
     def _pmap(self, band: int) -> PlanningMap:
         if self._pmaps[band] is None:
-            self._pmaps[band] = PlanningMap(self.map, self._inflations()[band], self.pcfg.unknown_cost)
+            g, infl = self._bands[band]
+            self._pmaps[band] = PlanningMap(g, infl, self.pcfg.unknown_cost)
         return self._pmaps[band]
 
     def _blacklisted(self, xy: tuple[float, float]) -> bool:
         r = self.cfg.blacklist_radius
         return any(abs(xy[0] - b[0]) < r and abs(xy[1] - b[1]) < r for b in self.blacklist)
 
+    def _add_blacklist(self, goal: tuple[float, float], why: str) -> None:
+        self.blacklist.append((float(goal[0]), float(goal[1])))
+        self.blacklist_why.append(why)
+
     def _plan_to(self, pose, goal) -> Plan:
         """A path with the widest clearance that has one."""
+        plan = Plan.none("no planning map")
         for band in range(len(self._pmaps)):
             plan = self.planner.plan(self._pmap(band), pose[:2], goal)
             if not plan.ok and plan.reason == "start in obstacle":
                 # SLAM put an obstacle under the robot; the footprint cannot be occupied.
-                cleared = clear_disk(self.map, pose[0], pose[1], self.pcfg.robot_radius)
-                self._pmaps[band] = PlanningMap(cleared, self._inflations()[band], self.pcfg.unknown_cost)
+                g, infl = self._bands[band]
+                cleared = clear_disk(g, pose[0], pose[1], self.pcfg.robot_radius)
+                self._pmaps[band] = PlanningMap(cleared, infl, self.pcfg.unknown_cost)
                 plan = self.planner.plan(self._pmaps[band], pose[:2], goal)
             if plan.ok:
                 return plan
         return plan
 
-    def _evaluate(self, pose, t: float, retry: bool = True) -> None:
+    def _evaluate(self, pose, t: float) -> None:
         """Frontier re-evaluation (1 Hz): rank frontiers, pick the goal, plan to it."""
         self._next_eval = t + 1.0 / self.cfg.planner_frequency
-        found = [f for f in find_frontiers(self.map, pose[:2], self.cfg.min_frontier_size)
-                 if not self._blacklisted(f.centroid)]
+        cells = find_frontiers(self.frontier_map, pose[:2], 0.0)
+        sized = [f for f in cells if f.size >= self.cfg.min_frontier_size - 1e-9]
+        found = [f for f in sized if not self._blacklisted(f.centroid)]
+        if not found:
+            self._finish("explored" if not cells else "fragmented" if not sized else
+                         ("walled_off" if self.blacklist_why and self.blacklist_why[-1] == "walled_off"
+                          else "blacklisted"))
+            return
+        self.finished, self.end_reason = False, None
         scored = self._score(found, pose)
         self.frontiers = scored
         ranked = sorted((s for s in scored if s.cost is not None and s.cost < math.inf),
                         key=lambda s: s.cost)  # stable: ties keep the search order
-        self.finished = not found
-        unreachable: list[tuple[float, float]] = []
+        ranked = self._keep_current(ranked, scored, pose)
         for s in ranked:
             goal = s.frontier.centroid
             plan = self._plan_to(pose, goal)
             if plan.ok:
-                # explore_lite: unreachable goals are blacklisted; they are known to be so
-                # once another goal is reachable from where the robot stands
-                self.blacklist.extend(unreachable)
-                unreachable = []
-                if self._set_goal(goal, pose, t):
+                if self._set_goal(goal, plan, t):
                     self._accept(plan, t)
                     return
-                continue
-            unreachable.append(goal)
-        if found and retry and self.cfg.bump and self.bump.marks:
-            # Nothing reachable although frontiers exist: the robot's own surroundings are
-            # cut off, most likely by its bump marks (one ahead in a doorway it caught).
-            # move_base's clear-costmap recovery: forget them and evaluate again.
-            self.bump.forget()
-            self._rebuild()
-            self._evaluate(pose, t, retry=False)
-            return
-        # no frontier can be reached now; it may be transient (a fresh map, the robot
-        # inside an inflated margin, a wall SLAM drew across its way), so nothing is
-        # blacklisted and the caller decides from how long it lasts
+        self._stall(found, t)
+
+    def _keep_current(self, ranked: list[ScoredFrontier], scored: list[ScoredFrontier],
+                      pose) -> list[ScoredFrontier]:
+        """Hysteresis: the frontier of the current goal stays first unless another is cheaper by
+        ``goal_switch_margin``, so that two near-equal goals do not swap on map noise."""
+        if self.goal is None or not ranked:
+            return ranked
+        near = [s for s in scored if math.dist(s.frontier.centroid, self.goal) < self.cfg.progress_radius]
+        if not near:
+            return ranked
+        cur = min(near, key=lambda s: math.dist(s.frontier.centroid, self.goal))
+        cost = cur.cost
+        if cost is None:  # not evaluated (branch and bound): cost it now
+            plan = self._plan_to(pose, cur.frontier.centroid)
+            cost = frontier_cost(cur.frontier, pose, self.cfg, plan.points, plan.length,
+                                 self.follower.cfg.waypoint_tolerance) if plan.ok else math.inf
+        if cost == math.inf or ranked[0].cost < cost - self.cfg.goal_switch_margin:
+            return ranked
+        return [cur] + [s for s in ranked if s is not cur]
+
+    def _stall(self, found: list[Frontier], t: float) -> None:
+        """No frontier can be reached from where the robot stands.  It may be transient (a fresh
+        map, the robot inside an inflated margin, a wall SLAM drew across its way), so first
+        recover, in move_base's order: every clearance band is tried (``_plan_to``), the robot
+        turns 360° in place to refresh the map, then the bump marks are forgotten (the
+        clear-costmap recovery; a mark ahead in a doorway the robot caught cuts it off).  Only
+        what is still unreachable ``stall_timeout`` after all that is blacklisted, as
+        explore_lite blacklists the goals move_base gave up on after its recoveries.  Marks
+        were forgotten at once before; a real low obstacle the robot had just found was then
+        pushed against again (bench31/03 orient, 30 s)."""
+        self.goal, self.path, self.plan = None, [], Plan.none("no frontier reachable")
         if self.stalled_since is None:
             self.stalled_since = t
+        if not self._recovered:
+            self._recovered = True
+            self.recoveries += 1
+            self._recovery_end = None
+            self.follower.refresh(t)
+            return
+        if self.follower.refreshing:
+            return
+        if self._recovery_end is None:
+            self._recovery_end = t
+        if t - self._recovery_end < self.cfg.stall_timeout - _EPS:
+            return
+        if self.cfg.bump and self.bump.marks:
+            self.bump.forget()
+            self._rebuild()
+            self._evaluate_soon()
+            return
+        for f in found:
+            self._add_blacklist(f.centroid, "walled_off")
+        self._recovered = False
+        self._evaluate_soon()
+
+    def _evaluate_soon(self) -> None:
+        self._next_eval = -math.inf
+
+    def _finish(self, reason: str) -> None:
+        self.finished, self.end_reason = True, reason
+        self.frontiers = []
         self.goal, self.path, self.plan = None, [], Plan.none("nothing to explore")
 
     def _score(self, found: list[Frontier], pose) -> list[ScoredFrontier]:
         cfg = self.cfg
+        tol = self.follower.cfg.waypoint_tolerance
         if not cfg.use_path_cost:
-            return [ScoredFrontier(f, frontier_cost(f, pose, cfg)) for f in found]
+            return [ScoredFrontier(f, frontier_cost(f, pose, cfg, steer_tolerance=tol)) for f in found]
         # Branch and bound: the straight line is a lower bound of the path, the turn term is >= 0.
         lb = [cfg.potential_scale * math.dist(pose[:2], f.centroid) - cfg.gain_scale * f.size
               for f in found]
@@ -214,21 +294,36 @@ class Explorer:
             if lb[i] >= best:
                 break
             plan = self._plan_to(pose, found[i].centroid)  # with the footprint fallback of goal planning
-            costs[i] = frontier_cost(found[i], pose, cfg, plan.points, plan.length) if plan.ok else math.inf
+            costs[i] = frontier_cost(found[i], pose, cfg, plan.points, plan.length, tol) \
+                if plan.ok else math.inf
             best = min(best, costs[i])
         return [ScoredFrontier(f, c) for f, c in zip(found, costs)]
 
-    def _set_goal(self, goal, pose, t: float) -> bool:
-        """explore_lite's progress rule: a goal that does not get closer for progress_timeout is
-        blacklisted.  Returns whether ``goal`` is kept."""
-        d = math.dist(pose[:2], goal)
-        # the goal the progress clock runs for, also while a replan dropped it for a moment
-        prev = self._progress_goal
-        same = prev is not None and math.dist(prev, goal) < self.cfg.blacklist_radius
-        if not same or d < self._progress_d - _EPS:
-            self._progress_t, self._progress_d, self._progress_goal = t, d, goal
-        if t - self._progress_t > self.cfg.progress_timeout:
-            self.blacklist.append(goal)
+    def _set_goal(self, goal, plan: Plan, t: float) -> bool:
+        """explore_lite's progress rule, on real progress: a goal whose planned path has not got
+        ``progress_min`` shorter than its best for ``progress_timeout`` is blacklisted.  Pose
+        jitter of millimetres is no progress (before, it reset the clock at every step, and
+        bench31/22 turned left and right on the spot for 180 s); the clock belongs to the place,
+        not to the last choice, so goals that alternate do not reset each other's.  Returns
+        whether ``goal`` is kept."""
+        rec = None
+        for r in self._progress:
+            if math.dist(r[0], goal) < self.cfg.progress_radius:
+                rec = r
+                break
+        if rec is None:
+            rec = [goal, t, 0.0, math.inf]   # goal, last pursued, time without progress, best length
+            self._progress.append(rec)
+        # the time since it was last pursued counts, up to two evaluation periods: a goal taken
+        # up again after a while is not charged for the while, one that alternates with
+        # another is charged in full
+        rec[2] += min(t - rec[1], 2.0 / self.cfg.planner_frequency)
+        rec[0], rec[1] = goal, t
+        if plan.length < rec[3] - self.cfg.progress_min:
+            rec[2], rec[3] = 0.0, plan.length
+        if rec[2] > self.cfg.progress_timeout:
+            self._add_blacklist(goal, "no_progress")
+            self._progress.remove(rec)
             self.goal = None
             return False
         self.goal = goal
@@ -236,8 +331,7 @@ class Explorer:
 
     def _replan(self, pose, t: float) -> None:
         """Replanning (5 Hz) to the current goal. A goal that cannot be reached now is dropped
-        and the frontiers are evaluated again at once, where (as in explore_lite) it is
-        blacklisted if another goal can be reached. Blacklisting it here instead made one
+        and the frontiers are evaluated again at once.  Blacklisting it here instead made one
         bad map update final: a noisy wall that closes a doorway for a second, and the
         frontier behind it was never tried again."""
         if self.goal is None:
@@ -255,5 +349,7 @@ class Explorer:
 
     def _accept(self, plan: Plan, t: float) -> None:
         self.stalled_since = None
+        self._recovered = False
+        self.follower.end_refresh()
         self.plan, self.path = plan, plan.points
         self._next_plan = t + 1.0 / self.pcfg.frequency

@@ -15,11 +15,23 @@ from replay.geometry import wrap_angle
 _EPS = 1e-6
 
 
+def steering_point(path, xy: tuple[float, float], tol: float) -> tuple[float, float] | None:
+    """The path point the follower turns toward: the first after the start farther than ``tol``
+    from the robot (None: the path's end is reached).  The orientation cost measures its turn
+    to the same point, so that turning toward the chosen goal lowers that goal's cost."""
+    for p in path[1:]:
+        if math.hypot(p[0] - xy[0], p[1] - xy[1]) > tol:
+            return float(p[0]), float(p[1])
+    return None
+
+
 class PathFollower:
     """Turns toward the next path point, or goes forward when facing it (paper, "Path Follower").
 
     Modes: ``look_around`` (turn 360° left at the start), ``follow``, ``recovery``
-    (while SLAM is lost: 180° left, forward ``recovery_forward`` s, 180° left, again…).
+    (while SLAM is lost: 180° left, forward ``recovery_forward`` s, 180° left, again…),
+    ``refresh`` (the explorer's recovery when no frontier is reachable: one 360° turn in
+    place to refresh the map, :meth:`refresh`).
 
     Args:
         cfg: follower configuration.
@@ -38,6 +50,24 @@ class PathFollower:
         self._resume = self.mode
         self._turn_to: tuple[float, float] | None = None  # the target of the turn in place under way
         self._turn_goal: tuple[float, float] = (0.0, 0.0)  # the end of the path it was taken from
+        self._refresh_until: float | None = None
+
+    def refresh(self, t: float) -> None:
+        """Start a 360° turn in place at ``t`` (move_base's rotate recovery)."""
+        self._refresh_until = t + 2.0 * math.pi / self.turn_rate
+        self._turn_to = None
+        if self.mode == "follow":
+            self.mode = "refresh"
+
+    def end_refresh(self) -> None:
+        """A goal is reachable again: the refresh turn is no longer needed."""
+        self._refresh_until = None
+        if self.mode == "refresh":
+            self.mode = "follow"
+
+    @property
+    def refreshing(self) -> bool:
+        return self._refresh_until is not None
 
     def _phases(self) -> tuple[tuple[Action, float], ...]:
         half = math.pi / self.turn_rate
@@ -65,6 +95,13 @@ class PathFollower:
                 self._look_until = t + self._look_left
             if t < self._look_until - _EPS:
                 return Action.LEFT
+            self.mode = "follow"
+            if self._refresh_until is not None:
+                self.mode = "refresh"
+        if self.mode == "refresh":
+            if self._refresh_until is not None and t < self._refresh_until - _EPS:
+                return Action.LEFT
+            self._refresh_until = None
             self.mode = "follow"
         return self._follow(pose, path)
 
@@ -99,11 +136,7 @@ class PathFollower:
             return Action.STAY
         x, y, yaw = pose
         tol = self.cfg.waypoint_tolerance
-        target = None
-        for p in path[1:]:
-            if math.hypot(p[0] - x, p[1] - y) > tol:
-                target = p
-                break
+        target = steering_point(path, (x, y), tol)
         if target is None:
             self._turn_to = None
             self.arrived = True

@@ -19,6 +19,7 @@ from replay.geometry import wrap_angle
 from replay.grid import FREE, UNKNOWN, OccupancyGrid
 
 from recorder.agent.config import ExploreConfig
+from recorder.agent.follower import steering_point
 
 _FOUR = ndimage.generate_binary_structure(2, 1)
 _EIGHT = ndimage.generate_binary_structure(2, 2)
@@ -127,12 +128,18 @@ def turn_angle(pose: tuple[float, float, float], target: tuple[float, float]) ->
 
 
 def frontier_cost(frontier: Frontier, pose: tuple[float, float, float], cfg: ExploreConfig,
-                  path: list[tuple[float, float]] | None = None, path_length: float | None = None) -> float:
+                  path: list[tuple[float, float]] | None = None, path_length: float | None = None,
+                  steer_tolerance: float = 0.0) -> float:
     """The frontier's cost; the cheapest frontier is the goal.
 
     ``base``:   potential_scale · |centroid − p| − gain_scale · size  (paper eq. 1).
     ``orient``: potential_scale · path length − gain_scale · size + orientation_scale · |turn|,
-                the turn being between the heading and the path's first segment (paper eq. 3).
+                the turn being between the heading and the path's first segment (paper eq. 3):
+                toward the point the follower will steer to, the first path point farther than
+                ``steer_tolerance`` (the follower's waypoint tolerance).  Measured to a path point
+                inside the tolerance instead, the turn the cost saw and the turn the robot made
+                differed by up to 50°; turning lowered another goal's cost, and two goals swapped
+                every second for three minutes (bench31/22 orient).
 
     Args:
         frontier: the frontier.
@@ -140,6 +147,7 @@ def frontier_cost(frontier: Frontier, pose: tuple[float, float, float], cfg: Exp
         cfg: the explore configuration.
         path: the planned path to the centroid (needed when ``cfg.use_path_cost``).
         path_length: its length (m); computed from ``path`` when omitted.
+        steer_tolerance: the follower's waypoint tolerance (m).
 
     Returns:
         The cost; ``inf`` when the path cost is asked for and there is no path.
@@ -150,7 +158,7 @@ def frontier_cost(frontier: Frontier, pose: tuple[float, float, float], cfg: Exp
             return math.inf
         dist = path_length if path_length is not None else sum(
             math.dist(p, q) for p, q in zip(path, path[1:]))
-        first = path[1] if len(path) > 1 else frontier.centroid
+        first = steering_point(path, (x, y), steer_tolerance) or frontier.centroid
     else:
         dist = math.hypot(frontier.centroid[0] - x, frontier.centroid[1] - y)
         first = frontier.centroid

@@ -86,6 +86,7 @@ class SlamStatus:
     TRACKING = 1
     LOST = 2
     RELOCALIZED = 3
+    ORACLE = 4          # the pose is the ground truth, not an estimate (oracle-localisation ablation)
 
     state: int = 0
     fitness: float = 0.0

@@ -16,12 +16,14 @@ from rosbags.typesys.store import Typestore
 SLAM_STATUS = "vslam_explore_msgs/msg/SlamStatus"
 
 # Tracking states follow the SLAM's life cycle: not yet initialised, tracking,
-# lost (a tracking loss in the paper's metric), relocalised against a keyframe.
+# lost (a tracking loss in the paper's metric), relocalised against a keyframe; ORACLE:
+# the pose is the ground truth (the oracle-localisation ablation), not an estimate.
 SLAM_STATUS_MSG = """\
 uint8 INITIALIZING=0
 uint8 TRACKING=1
 uint8 LOST=2
 uint8 RELOCALIZED=3
+uint8 ORACLE=4
 std_msgs/Header header
 uint8 state
 float64 fitness
@@ -68,6 +70,7 @@ OCCUPANCY_GRID = "nav_msgs/msg/OccupancyGrid"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 PATH = "nav_msgs/msg/Path"
 MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
+STRING = "std_msgs/msg/String"
 
 CAMERA_FRAME = "camera_color_optical_frame"
 
@@ -86,6 +89,8 @@ TOPICS: dict[str, TopicSpec] = {
     "/slam/status": TopicSpec(SLAM_STATUS, "map"),
     "/explore/frontiers": TopicSpec(MARKER_ARRAY, "map"),
     "/explore/goal": TopicSpec(POSE_STAMPED, "map"),
+    # the follower's mode when it changes: look_around, follow, recovery (SLAM lost), refresh
+    "/explore/mode": TopicSpec(STRING),
     "/plan": TopicSpec(PATH, "map"),
     "/ground_truth/pose": TopicSpec(POSE_STAMPED, "map"),
     "/ground_truth/map": TopicSpec(OCCUPANCY_GRID, "map", latched=True),

@@ -22,7 +22,7 @@ import numpy as np
 
 from replay.metrics.align import agreement, resample_to
 from replay.metrics.coverage import CHECKPOINTS_S
-from replay.metrics.session import SessionMetrics
+from replay.metrics.session import TIME_SHARES, SessionMetrics
 
 VARIANT_ORDER = ("base", "bump", "expand", "orient")
 PAPER_NAMES = {"base": "Base version (explore_lite)", "bump": "Bump detection",
@@ -39,7 +39,10 @@ def session_row(m: SessionMetrics) -> dict:
            "seed": m.seed, "area_m2": m.area_m2, "size": m.size, "duration_s": round(m.duration_s, 6),
            "planned_s": m.planned_s if m.planned_s == m.planned_s else round(m.duration_s, 6),
            "gt_known_m2": round(m.gt_known_m2, 6), "finished": m.finished,
-           "finish_time_s": m.finish_time_s, "losses": m.losses, "path_length_m": round(m.path_length_m, 6), "bumps": m.bumps}
+           "finish_time_s": m.finish_time_s, "losses": m.losses, "path_length_m": round(m.path_length_m, 6), "bumps": m.bumps,
+           "localisation": m.localisation, "end_reason": m.end_reason}
+    for k in TIME_SHARES:
+        row[f"time_{k}"] = None if m.time_shares is None else m.time_shares[k]
     for cp, (a, r) in m.checkpoints().items():
         row[f"coverage_abs_{cp}"] = round(a, 6)
         row[f"coverage_rel_{cp}"] = round(r, 6)

@@ -37,6 +37,9 @@ class SessionMetrics:
     losses: int = 0
     path_length_m: float = 0.0
     bumps: int | None = None          # collisions; None when the log has no /cmd_vel
+    localisation: str = "slam"        # "oracle": the agent ran on the true pose (an ablation)
+    end_reason: str | None = None     # why the session ended (result metadata); None if not recorded
+    time_shares: dict[str, float] | None = None   # share of control ticks per activity (TIME_SHARES)
     final_map: OccupancyGrid | None = None
     ground_truth: OccupancyGrid | None = None
     T_world_map: np.ndarray | None = None
@@ -86,23 +89,33 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
                 T = tf.matrix
         gt_known = gt.known_area_m2()
         variant = sess.get("variant", "?")
+        loc = sess.get("localisation", "slam")
         label = variant
         if "replay" in meta:  # a derived log: name what was changed
             changes = json.loads(meta["replay"].get("overrides", "[]"))
             if meta["replay"].get("depth", "sensor") != "sensor":
                 changes.append("depth=" + meta["replay"]["depth"])
+            rloc = meta["replay"].get("localisation", loc)
+            if rloc != loc:
+                changes.append("localisation=" + rloc)
+            loc = rloc
             label = f"{variant} [replay{': ' + ', '.join(changes) if changes else ''}]"
+        if loc == "oracle":
+            label += " [oracle]"
         m = SessionMetrics(path=str(path), scene=sess.get("scene", scene.get("id", "?")),
                            variant=variant, mode=sess.get("mode", "rgbd"), label=label,
                            seed=int(sess.get("seed", 0)), area_m2=area,
                            size="small" if area < 60 else "large", duration_s=log.duration_s,
                            planned_s=float(sess.get("duration_s", "nan")),
-                           gt_known_m2=gt_known, ground_truth=gt if keep_maps else None, T_world_map=T)
+                           gt_known_m2=gt_known, ground_truth=gt if keep_maps else None, T_world_map=T,
+                           localisation=loc, end_reason=meta.get("result", {}).get("end_reason"))
         last_map = None
         traj = []
         times, cmds = [], {}
         has_cmd = "/cmd_vel" in log.topics
-        for msg in log.messages(["/slam/map", "/slam/status", "/ground_truth/pose", "/cmd_vel"]):
+        modes: list[tuple[int, str]] = []
+        turning: dict[int, bool] = {}
+        for msg in log.messages(["/slam/map", "/slam/status", "/ground_truth/pose", "/cmd_vel", "/explore/mode"]):
             t = msg.log_time_ns / 1e9
             if msg.topic == "/slam/map":
                 ca = coverage_abs(msg.value)
@@ -114,6 +127,9 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
                 m.losses = int(msg.value.n_losses)
             elif msg.topic == "/cmd_vel":
                 cmds[msg.log_time_ns] = msg.value.linear_x
+                turning[msg.log_time_ns] = msg.value.angular_z != 0.0
+            elif msg.topic == "/explore/mode":
+                modes.append((msg.log_time_ns, str(msg.value.data)))
             else:
                 traj.append(msg.value.matrix[:2, 3])
                 times.append(msg.log_time_ns)
@@ -122,11 +138,48 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
             m.path_length_m = float(np.sum(np.linalg.norm(np.diff(arr, axis=0), axis=1)))
             m.trajectory = arr
             if has_cmd:
-                m.bumps = count_bumps(np.asarray(times, dtype=np.int64), arr,
-                                      np.array([cmds.get(t, 0.0) for t in times]))
+                t_arr = np.asarray(times, dtype=np.int64)
+                fwd = np.array([cmds.get(t, 0.0) for t in times])
+                m.bumps = count_bumps(t_arr, arr, fwd)
+                if modes:
+                    m.time_shares = time_shares(t_arr, arr, fwd, np.array([turning.get(t, False) for t in times]),
+                                                modes)
         if keep_maps:
             m.final_map = last_map
         return m
+
+
+TIME_SHARES = ("drive", "turn", "look_around", "recovery", "refresh", "push", "stay")
+
+
+def time_shares(t_ns: np.ndarray, xy: np.ndarray, forward: np.ndarray, turning: np.ndarray,
+                modes: list[tuple[int, str]]) -> dict[str, float]:
+    """Share of the control ticks spent on each activity (they sum to 1):
+
+    ``look_around`` (the start's 360°), ``recovery`` (the tracking-loss manoeuvre),
+    ``refresh`` (the explorer's 360° when no frontier was reachable) by the follower's mode on
+    ``/explore/mode``; otherwise ``push`` (forward commanded, the true position blocked:
+    :func:`blocked_ticks`), ``drive`` (forward, moving), ``turn`` (turning in place toward
+    the path) and ``stay``.
+    """
+    n = len(t_ns)
+    counts = dict.fromkeys(TIME_SHARES, 0)
+    if n == 0:
+        return {k: 0.0 for k in TIME_SHARES}
+    blocked = np.r_[blocked_ticks(t_ns, xy, forward), False] if n > 1 else np.zeros(1, bool)
+    mode_t = np.array([t for t, _ in modes], dtype=np.int64)
+    idx = np.searchsorted(mode_t, t_ns, side="right") - 1
+    for k in range(n):
+        mode = modes[idx[k]][1] if idx[k] >= 0 else "follow"
+        if mode in ("look_around", "recovery", "refresh"):
+            counts[mode] += 1
+        elif forward[k] > 0:
+            counts["push" if blocked[k] else "drive"] += 1
+        elif turning[k]:
+            counts["turn"] += 1
+        else:
+            counts["stay"] += 1
+    return {k: round(v / n, 6) for k, v in counts.items()}
 
 
 def blocked_ticks(t_ns: np.ndarray, xy: np.ndarray, forward: np.ndarray, blocked_below: float = 0.9) -> np.ndarray:

@@ -21,6 +21,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "sensor's), the sensor depth, or a depth network's prediction")
     p.add_argument("--check", action="store_true",
                    help="replay with the recorded parameters and verify /slam/* is bit-identical")
+    p.add_argument("--localisation", default="recorded", choices=("recorded", "slam", "oracle"),
+                   help="the pose the grid is built on: as recorded, SLAM's estimate from the images, or "
+                        "the logged true pose (oracle ablation, needs /ground_truth/pose)")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
     p.add_argument("-j", "--jobs", type=int, default=1, help="replay this many logs in parallel")
     p.set_defaults(func=cmd_slam)
@@ -39,15 +42,18 @@ def _job(item: tuple[str, str | None, list[str], str, bool, bool, bool]):
     from replay.log.output import atomic_output
     from replay.slam.replay import replay_slam
 
-    src, out, overrides, depth_spec, check, force, progress = item
+    src, out, overrides, depth_spec, check, force, progress, loc = item
     depth_source, label = _depth(depth_spec)
+    localisation = None if loc == "recorded" else loc
     if out is None:
         return replay_slam(src, None, overrides=overrides, depth_source=depth_source, depth_label=label,
-                           check=check, progress=progress, sensor_depth=depth_spec == "sensor")
+                           check=check, progress=progress, sensor_depth=depth_spec == "sensor",
+                           localisation=localisation)
     try:
         with atomic_output(out, force) as tmp:
             res = replay_slam(src, tmp, overrides=overrides, depth_source=depth_source, depth_label=label,
-                              check=check, progress=progress, sensor_depth=depth_spec == "sensor")
+                              check=check, progress=progress, sensor_depth=depth_spec == "sensor",
+                           localisation=localisation)
             if check and res.divergence is not None:
                 raise VslamError(f"fidelity check failed for {src}: first divergence: {res.divergence}")
     except OSError as err:  # a full disk
@@ -75,7 +81,7 @@ def cmd_slam(args: argparse.Namespace) -> int:
         folder = Path(args.output)
         folder.mkdir(parents=True, exist_ok=True)
         outs = [str(folder / (Path(s).stem + ".slam.mcap")) for s in args.logs]
-    items = [(s, o, list(args.set), args.depth, args.check, args.force, len(args.logs) == 1)
+    items = [(s, o, list(args.set), args.depth, args.check, args.force, len(args.logs) == 1, args.localisation)
              for s, o in zip(args.logs, outs)]
     if args.jobs == 1 or len(items) == 1:
         results = [_job(it) for it in items]

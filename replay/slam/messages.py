@@ -14,7 +14,8 @@ from replay.log.messages import Odometry, SlamStatus, Transform
 
 SLAM_TOPICS = ("/slam/odom", "/slam/status", "/slam/map")
 # replay.slam.Tracking → vslam_explore_msgs/SlamStatus.state
-STATUS_STATE = {"ok": SlamStatus.TRACKING, "lost": SlamStatus.LOST, "relocalised": SlamStatus.RELOCALIZED}
+STATUS_STATE = {"ok": SlamStatus.TRACKING, "lost": SlamStatus.LOST, "relocalised": SlamStatus.RELOCALIZED,
+                "oracle": SlamStatus.ORACLE}
 
 
 def slam_messages(out: Any) -> list[tuple[str, Any]]:

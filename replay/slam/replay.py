@@ -28,6 +28,7 @@ from replay.slam.config import SlamConfig
 from replay.slam.messages import SLAM_TOPICS, slam_messages
 
 RGB, DEPTH = "/camera/color/image_raw", "/camera/depth/image_raw"
+GT_POSE = "/ground_truth/pose"
 PREDICTED = "/camera/depth/predicted"  # monocular sessions: the network depth SLAM consumed
 COPIED = ("/tf_static", "/ground_truth/map", "/ground_truth/pose", "/camera/color/camera_info", "/cmd_vel")
 COPIED_METADATA = ("session", "scene", "seeds", "ground_truth", "versions")
@@ -145,7 +146,8 @@ def _mount_height(static: list, tree: dict[str, Any]) -> float:
 
 def replay_slam(source: str | Path, output: str | Path | None, *, overrides: list[str] = (),
                 depth_source: Callable[[np.ndarray], np.ndarray] | None = None, depth_label: str = "sensor",
-                check: bool = False, progress: bool = False, sensor_depth: bool = False) -> ReplayResult:
+                check: bool = False, progress: bool = False, sensor_depth: bool = False,
+                localisation: str | None = None) -> ReplayResult:
     """Re-run SLAM on a log's recorded sensor stream.
 
     Args:
@@ -160,6 +162,7 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
         check: compare every ``/slam/*`` message with the recorded one and stop at the first
             divergence.
         progress: a tqdm bar over frames.
+        localisation: ``slam`` or ``oracle`` (map from the logged true pose); None: as recorded.
 
     Raises:
         LogError: the source cannot be read. ReplayError: it has no sensor stream or config.
@@ -187,7 +190,28 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
         slam_cfg = resolve_slam_config(tree, mono_defaults + list(overrides))
         camera = log.camera()
         static = log.first("/tf_static") if "/tf_static" in log.topics else []
-        slam = Slam(slam_cfg, camera, mount_height=_mount_height(static, tree), depth_source=depth_source)
+        recorded_loc = tree.get("recorder", {}).get("localisation", "slam")
+        loc = recorded_loc if localisation is None else localisation
+        if loc not in ("slam", "oracle"):
+            raise ConfigError(f"unknown localisation {loc!r}: valid: slam, oracle")
+        if check and loc != recorded_loc:
+            raise ReplayError(f"{source} was recorded with {recorded_loc} localisation: --check replays it "
+                              f"as recorded")
+        if loc == "oracle":
+            from replay.slam.oracle import OracleSlam
+            if "/ground_truth/pose" not in log.topics:
+                raise ReplayError(f"{source}: oracle localisation needs the true pose, and the log has no "
+                                  f"/ground_truth/pose")
+            T_world_map = next((tf.matrix for tf in static if tf.parent == "world" and tf.child == "map"), None)
+            if T_world_map is None:
+                raise ReplayError(f"{source}: oracle localisation needs the world -> map transform in "
+                                  f"/tf_static, and the log has none")
+            if depth_source is not None:
+                raise ReplayError("oracle localisation with a depth network is not supported by replay; "
+                                  "record the session in mono mode instead")
+            slam = OracleSlam(slam_cfg, camera, _mount_height(static, tree), T_world_map)
+        else:
+            slam = Slam(slam_cfg, camera, mount_height=_mount_height(static, tree), depth_source=depth_source)
         n_frames = log.topics[RGB].count
         writer = None
         if output is not None:
@@ -199,10 +223,11 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
                     writer.add_metadata(name, meta[name])
             new_tree = dict(tree)
             new_tree["slam"] = to_dict(slam_cfg)
+            new_tree["recorder"] = dict(tree.get("recorder", {}), localisation=loc)
             writer.add_metadata("config", {"toml": dict_to_toml(new_tree)})
             writer.add_metadata("replay", {
                 "source": Path(source).name, "source_sha256": sha256_file(source),
-                "overrides": json.dumps(list(overrides)), "depth": depth_label,
+                "overrides": json.dumps(list(overrides)), "depth": depth_label, "localisation": loc,
                 "slam_parameters": dict_to_toml({"slam": to_dict(slam_cfg)})})
         result = ReplayResult(source=source, output=str(output) if output is not None else None,
                               frames=0, losses=0, keyframes=0, loop_closures=0)
@@ -222,7 +247,7 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
             bar = tqdm(total=n_frames, unit="frame", desc=Path(source).name, disable=None, leave=False)
         try:
             for msg in _grouped(log.messages(topics, decode="raw")):
-                if not _process(msg, slam, writer, store, depth_topic, check, result):
+                if not _process(msg, slam, writer, store, depth_topic, check, result, loc == "oracle"):
                     break
                 if bar is not None:
                     bar.update(1)
@@ -247,14 +272,15 @@ def _grouped(messages):
         yield group
 
 
-def _process(group, slam, writer, store, depth_topic: str, check: bool, result: ReplayResult) -> bool:
+def _process(group, slam, writer, store, depth_topic: str, check: bool, result: ReplayResult,
+             oracle: bool = False) -> bool:
     t_ns = group[0].log_time_ns
     by_topic: dict[str, Any] = {}
     recorded: dict[str, Any] = {}
     for m in group:
         if m.topic in SLAM_TOPICS:
             recorded[m.topic] = m
-        elif m.topic in (RGB, depth_topic):
+        elif m.topic in (RGB, depth_topic) or (oracle and m.topic == GT_POSE):
             by_topic[m.topic] = value_from_cdr(m.value, m.msgtype)
         elif writer is not None:
             if m.topic not in writer.message_counts:
@@ -264,7 +290,12 @@ def _process(group, slam, writer, store, depth_topic: str, check: bool, result: 
         return True
     rgb = by_topic[RGB]
     depth = by_topic.get(depth_topic)
-    out = slam.step(rgb, depth, t_ns)
+    if oracle:
+        if GT_POSE not in by_topic:
+            raise ReplayError(f"oracle localisation: no /ground_truth/pose at {t_ns / 1e9:.3f} s")
+        out = slam.step(rgb, depth, t_ns, by_topic[GT_POSE].matrix)
+    else:
+        out = slam.step(rgb, depth, t_ns)
     result.frames += 1
     result.losses, result.keyframes, result.loop_closures = out.n_losses, out.n_keyframes, out.n_loop_closures
     msgs = slam_messages(out)

@@ -42,6 +42,7 @@ class Tracking(str, Enum):
     OK = "ok"
     LOST = "lost"
     RELOCALISED = "relocalised"
+    ORACLE = "oracle"              # the pose is the ground truth (oracle-localisation ablation)
 
 
 @dataclass

@@ -128,6 +128,12 @@ class Explorer:
         action = self.follower.step(t, pose, tracking_ok, self.path)
         if self.follower.arrived and self.follower.mode == "follow":
             self._next_eval = -math.inf  # goal reached: choose the next frontier now
+            if self.goal is not None:
+                # a frontier still there once the robot stands on it cannot be seen from there
+                # (explore_lite would blacklist it when move_base succeeds and it remains);
+                # before, it was chosen again at once, reached again, and the robot stood
+                # still until its progress clock ran out (20-36 % of some oracle sessions)
+                self._add_blacklist(self.goal, "reached")
             self.goal, self.path = None, []
         self._last_action = action
         return action

@@ -40,7 +40,8 @@ def session_row(m: SessionMetrics) -> dict:
            "planned_s": m.planned_s if m.planned_s == m.planned_s else round(m.duration_s, 6),
            "gt_known_m2": round(m.gt_known_m2, 6), "finished": m.finished,
            "finish_time_s": m.finish_time_s, "losses": m.losses, "path_length_m": round(m.path_length_m, 6), "bumps": m.bumps,
-           "localisation": m.localisation, "end_reason": m.end_reason}
+           "localisation": m.localisation, "end_reason": m.end_reason,
+           "reachable_left": m.reachable_left, "walled_off_reachable": m.walled_off_reachable}
     for k in TIME_SHARES:
         row[f"time_{k}"] = None if m.time_shares is None else m.time_shares[k]
     for cp, (a, r) in m.checkpoints().items():

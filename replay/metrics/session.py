@@ -40,6 +40,10 @@ class SessionMetrics:
     localisation: str = "slam"        # "oracle": the agent ran on the true pose (an ablation)
     end_reason: str | None = None     # why the session ended (result metadata); None if not recorded
     time_shares: dict[str, float] | None = None   # share of control ticks per activity (TIME_SHARES)
+    # a session that reported done: frontiers of the minimum size left in its final map that the
+    # robot could reach (replay.metrics.frontiers), not blacklisted / blacklisted as walled off
+    reachable_left: int | None = None
+    walled_off_reachable: int | None = None
     final_map: OccupancyGrid | None = None
     ground_truth: OccupancyGrid | None = None
     T_world_map: np.ndarray | None = None
@@ -115,7 +119,9 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
         has_cmd = "/cmd_vel" in log.topics
         modes: list[tuple[int, str]] = []
         turning: dict[int, bool] = {}
-        for msg in log.messages(["/slam/map", "/slam/status", "/ground_truth/pose", "/cmd_vel", "/explore/mode"]):
+        last_pose = None
+        for msg in log.messages(["/slam/map", "/slam/status", "/ground_truth/pose", "/cmd_vel", "/explore/mode",
+                                 "/slam/odom"]):
             t = msg.log_time_ns / 1e9
             if msg.topic == "/slam/map":
                 ca = coverage_abs(msg.value)
@@ -130,6 +136,8 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
                 turning[msg.log_time_ns] = msg.value.angular_z != 0.0
             elif msg.topic == "/explore/mode":
                 modes.append((msg.log_time_ns, str(msg.value.data)))
+            elif msg.topic == "/slam/odom":
+                last_pose = msg.value.matrix
             else:
                 traj.append(msg.value.matrix[:2, 3])
                 times.append(msg.log_time_ns)
@@ -144,9 +152,36 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
                 if modes:
                     m.time_shares = time_shares(t_arr, arr, fwd, np.array([turning.get(t, False) for t in times]),
                                                 modes)
+        result = meta.get("result", {})
+        if result.get("done") == "true" and last_map is not None and last_pose is not None:
+            _check_done(m, meta, last_map, (float(last_pose[0, 3]), float(last_pose[1, 3])))
         if keep_maps:
             m.final_map = last_map
         return m
+
+
+def _check_done(m: SessionMetrics, meta: dict, grid: OccupancyGrid, robot: tuple[float, float]) -> None:
+    """Fill ``reachable_left`` / ``walled_off_reachable`` of a session that reported done."""
+    import tomllib
+
+    from replay.metrics.frontiers import reachable_frontiers
+    try:
+        tree = tomllib.loads(meta["config"]["toml"])
+        radius = float(tree["planner"]["robot_radius"])
+        min_size = float(tree["explore"]["min_frontier_size"])
+        excl_r = float(tree["explore"].get("blacklist_radius", 0.25))
+        black = json.loads(meta["result"].get("blacklist", "[]"))
+    except (KeyError, ValueError, tomllib.TOMLDecodeError):
+        return
+    every = [(b[0], b[1]) for b in black]
+    m.reachable_left = len(reachable_frontiers(grid, robot, radius, min_size, every, excl_r))
+    walled = [(b[0], b[1]) for b in black if b[2] == "walled_off"]
+    if walled:
+        others = [(b[0], b[1]) for b in black if b[2] != "walled_off"]
+        found = reachable_frontiers(grid, robot, radius, min_size, others, excl_r)
+        m.walled_off_reachable = len(found) - m.reachable_left
+    else:
+        m.walled_off_reachable = 0
 
 
 TIME_SHARES = ("drive", "turn", "look_around", "recovery", "refresh", "push", "stay")

@@ -188,3 +188,28 @@ def test_a_session_that_reports_done_leaves_no_reachable_frontier(tmp_path):
     m = evaluate_log(path)
     assert m.end_reason == res.end_reason
     assert m.reachable_left == 0
+
+
+def _rows(variant: str, cov: float, finished_every: int, rng) -> list[dict]:
+    rows = []
+    for sc in range(8):
+        for seed in range(3):
+            rows.append(dict(label=variant, variant=variant, mode="rgbd", localisation="slam", scene=f"s{sc}",
+                             seed=seed, size="large" if sc >= 4 else "small",
+                             coverage_rel_240=cov + float(rng.normal(0, 0.03)), finished=sc % finished_every == 0,
+                             finish_time_s=100.0, planned_s=240.0, duration_s=240.0, losses=int(rng.integers(0, 3))))
+    return rows
+
+
+def test_effects_have_bootstrap_intervals_that_see_a_real_gain_and_not_an_absent_one():
+    from replay.metrics.report import effects
+    rng = np.random.default_rng(7)
+    rows = _rows("base", 0.60, 2, rng) + _rows("bump", 0.75, 1, rng) + _rows("expand", 0.75, 1, rng)
+    eff = {(e["from"], e["to"]): e for e in effects(rows)}
+    gain = eff[("base", "bump")]
+    lo, hi = gain["coverage_rel_large_240"]["ci95"]
+    assert 0.0 < lo < 0.15 < hi              # a real +15 points: the interval excludes 0
+    assert gain["finished"]["diff"] == pytest.approx(4.0)   # 4 more of 8 scenes finish
+    lo, hi = eff[("bump", "expand")]["coverage_rel_large_240"]["ci95"]
+    assert lo < 0.0 < hi                     # no effect: the interval holds 0
+    assert effects(rows) == effects(rows)    # seeded: the same report twice

@@ -13,6 +13,7 @@ Definitions (DESIGN.md "The method", paper section "Experimental setup"):
 from __future__ import annotations
 
 import json
+import math
 import os
 from collections import defaultdict
 from pathlib import Path
@@ -93,6 +94,83 @@ def summarize(rows: list[dict]) -> dict:
             entry[f"n_{size}"] = len({r["scene"] for r in sub})
         out[key] = entry
     return out
+
+
+EFFECT_METRICS = ("coverage_rel_large_240", "finished", "finish_time_s", "losses")
+
+
+def _effect_stats(sessions: list[dict], n_scenes: int) -> dict[str, float]:
+    large = [r["coverage_rel_240"] for r in sessions if r["size"] == "large" and r["coverage_rel_240"] is not None]
+    finish = [r["finish_time_s"] if r["finished"] else r.get("planned_s", r["duration_s"]) for r in sessions]
+    return {"coverage_rel_large_240": float(np.mean(large)) if large else math.nan,
+            "finished": float(np.mean([bool(r["finished"]) for r in sessions])) * n_scenes,
+            "finish_time_s": float(np.mean(finish)),
+            "losses": float(np.mean([r["losses"] for r in sessions])) * n_scenes}
+
+
+def effects(rows: list[dict], n_boot: int = 1000, seed: int = 0) -> list[dict]:
+    """Each variant against the one before it in the paper's order (same mode and
+    localisation, recorded sessions only): the difference of large-flat relative coverage at
+    240 s, finished scenes per run, finish time and losses per run, with a 95 % bootstrap
+    interval over scenes and, within each scene, over its repeats (paired by scene; the
+    generator is seeded, so the report is reproducible)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    groups: dict[tuple, dict[str, dict[str, list[dict]]]] = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    for r in rows:
+        if r["label"].split(" ")[0] != r["variant"] or "[replay" in r["label"]:
+            continue
+        groups[(r["mode"], r.get("localisation", "slam"))][r["variant"]][r["scene"]].append(r)
+    for (mode, loc), by_var in sorted(groups.items()):
+        present = [v for v in VARIANT_ORDER if v in by_var]
+        for a, b in zip(present, present[1:]):
+            scenes = sorted(set(by_var[a]) & set(by_var[b]))
+            if not scenes:
+                continue
+            n = len(scenes)
+
+            def diff(sel_a, sel_b):
+                sa, sb = _effect_stats(sel_a, n), _effect_stats(sel_b, n)
+                return {k: sb[k] - sa[k] for k in EFFECT_METRICS}
+
+            point = diff([r for s in scenes for r in by_var[a][s]], [r for s in scenes for r in by_var[b][s]])
+            boots = {k: [] for k in EFFECT_METRICS}
+            for _ in range(n_boot):
+                pick = rng.integers(0, n, n)
+                sa, sb = [], []
+                for i in pick:
+                    ra, rb = by_var[a][scenes[i]], by_var[b][scenes[i]]
+                    sa += [ra[j] for j in rng.integers(0, len(ra), len(ra))]
+                    sb += [rb[j] for j in rng.integers(0, len(rb), len(rb))]
+                for k, v in diff(sa, sb).items():
+                    boots[k].append(v)
+            entry = {"from": a, "to": b, "mode": mode, "localisation": loc, "n_scenes": n}
+            for k in EFFECT_METRICS:
+                vals = np.asarray([v for v in boots[k] if v == v])
+                lo, hi = (np.percentile(vals, [2.5, 97.5]) if vals.size else (math.nan, math.nan))
+                entry[k] = {"diff": None if point[k] != point[k] else round(point[k], 6),
+                            "ci95": None if vals.size == 0 else [round(float(lo), 6), round(float(hi), 6)]}
+            out.append(entry)
+    return out
+
+
+def effects_markdown(eff: list[dict]) -> str:
+    """The effects as a table: difference [95 % interval], variant minus the one before."""
+    if not eff:
+        return ""
+    lines = ["| step | mode | localisation | scenes | Δ C_rel large 240 s | Δ finished | Δ finish time (s) | Δ losses |",
+             "|---|---|---|---:|---:|---:|---:|---:|"]
+
+    def cell(e, k, scale=1.0, unit=""):
+        d, ci = e[k]["diff"], e[k]["ci95"]
+        if d is None:
+            return "–"
+        return f"{scale * d:+.1f}{unit} [{scale * ci[0]:+.1f}, {scale * ci[1]:+.1f}]"
+    for e in eff:
+        lines.append(f"| {e['from']} → {e['to']} | {e['mode']} | {e['localisation']} | {e['n_scenes']} | "
+                     f"{cell(e, 'coverage_rel_large_240', 100, ' %')} | {cell(e, 'finished')} | "
+                     f"{cell(e, 'finish_time_s')} | {cell(e, 'losses')} |")
+    return "\n".join(lines) + "\n"
 
 
 def _mean(values: Iterable) -> float | None:
@@ -198,8 +276,10 @@ def write_report(metrics: list[SessionMetrics], out_dir: Path, *, compare: bool 
     rows = [p[0] for p in pairs]
     pq.write_table(pa.Table.from_pylist(rows), out_dir / "sessions.parquet")
     summary = summarize(rows)
+    eff = effects(rows)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n")
-    (out_dir / "table.md").write_text(table_markdown(summary))
+    (out_dir / "effects.json").write_text(json.dumps(eff, indent=1, sort_keys=True) + "\n")
+    (out_dir / "table.md").write_text(table_markdown(summary) + ("\n" + effects_markdown(eff) if eff else ""))
     figures = []
     for size in ("small", "large"):
         series = {}

@@ -50,7 +50,8 @@ class Explorer:
 
     End reasons: ``explored`` (no frontier cell reachable), ``fragmented`` (frontier cells,
     but every group shorter than ``min_frontier_size``), ``blacklisted`` (frontiers of the
-    minimum size left, each blacklisted after ``progress_timeout`` without progress),
+    minimum size left, each blacklisted after ``progress_timeout`` without progress, or
+    reached while it stood),
     ``walled_off`` (left, and unreachable after the recovery: forgotten bump marks, the
     tighter clearance bands, a 360° turn to refresh the map; map noise or a real wall).
     """
@@ -73,7 +74,6 @@ class Explorer:
         self.blacklist_why: list[str] = []
         self.finished = False
         self.end_reason: str | None = None
-        self.stalled_since: float | None = None
         self.recoveries = 0
         self._raw: OccupancyGrid | None = None
         self._stamped: OccupancyGrid | None = None
@@ -82,8 +82,8 @@ class Explorer:
         self._last_action = Action.STAY
         self._next_eval = -math.inf
         self._next_plan = -math.inf
-        # progress clocks: [goal, time of the last progress, best path length], kept across
-        # goal changes, so that goals that alternate cannot reset each other's clock
+        # progress clocks: [goal, last pursued, time pursued without progress, best path length],
+        # kept across goal changes, so that goals that alternate cannot reset each other's clock
         self._progress: list[list] = []
         self._recovery_end: float | None = None   # when the recovery turn ended (stall clock)
         self._recovered = False                   # a recovery ran since a goal was last reachable
@@ -235,9 +235,7 @@ class Explorer:
         cur = min(near, key=lambda s: math.dist(s.frontier.centroid, self.goal))
         cost = cur.cost
         if cost is None:  # not evaluated (branch and bound): cost it now
-            plan = self._plan_to(pose, cur.frontier.centroid)
-            cost = frontier_cost(cur.frontier, pose, self.cfg, plan.points, plan.length,
-                                 self.follower.cfg.waypoint_tolerance) if plan.ok else math.inf
+            cost = self._path_cost(cur.frontier, pose)
         if cost == math.inf or ranked[0].cost < cost - self.cfg.goal_switch_margin:
             return ranked
         return [cur] + [s for s in ranked if s is not cur]
@@ -253,8 +251,6 @@ class Explorer:
         were forgotten at once before; a real low obstacle the robot had just found was then
         pushed against again (bench31/03 orient, 30 s)."""
         self.goal, self.path, self.plan = None, [], Plan.none("no frontier reachable")
-        if self.stalled_since is None:
-            self.stalled_since = t
         if not self._recovered:
             self._recovered = True
             self.recoveries += 1
@@ -270,14 +266,11 @@ class Explorer:
         if self.cfg.bump and self.bump.marks:
             self.bump.forget()
             self._rebuild()
-            self._evaluate_soon()
+            self._next_eval = -math.inf
             return
         for f in found:
             self._add_blacklist(f.centroid, "walled_off")
         self._recovered = False
-        self._evaluate_soon()
-
-    def _evaluate_soon(self) -> None:
         self._next_eval = -math.inf
 
     def _finish(self, reason: str) -> None:
@@ -299,11 +292,18 @@ class Explorer:
         for i in order:
             if lb[i] >= best:
                 break
-            plan = self._plan_to(pose, found[i].centroid)  # with the footprint fallback of goal planning
-            costs[i] = frontier_cost(found[i], pose, cfg, plan.points, plan.length, tol) \
-                if plan.ok else math.inf
+            costs[i] = self._path_cost(found[i], pose)
             best = min(best, costs[i])
         return [ScoredFrontier(f, c) for f, c in zip(found, costs)]
+
+    def _path_cost(self, frontier: Frontier, pose) -> float:
+        """``orient``'s cost of a frontier along its planned path (``inf``: no path), planned with
+        the footprint fallback of goal planning."""
+        plan = self._plan_to(pose, frontier.centroid)
+        if not plan.ok:
+            return math.inf
+        return frontier_cost(frontier, pose, self.cfg, plan.points, plan.length,
+                             self.follower.cfg.waypoint_tolerance)
 
     def _set_goal(self, goal, plan: Plan, t: float) -> bool:
         """explore_lite's progress rule, on real progress: a goal whose planned path has not got
@@ -349,12 +349,7 @@ class Explorer:
         self.goal, self.path, self.plan = None, [], plan
         self._evaluate(pose, t)
 
-    def stalled_for(self, t: float) -> float:
-        """Seconds since frontier evaluation last found nothing reachable (0 if it did)."""
-        return 0.0 if self.stalled_since is None else t - self.stalled_since
-
     def _accept(self, plan: Plan, t: float) -> None:
-        self.stalled_since = None
         self._recovered = False
         self.follower.end_refresh()
         self.plan, self.path = plan, plan.points

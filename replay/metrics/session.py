@@ -173,15 +173,14 @@ def _check_done(m: SessionMetrics, meta: dict, grid: OccupancyGrid, robot: tuple
         black = json.loads(meta["result"].get("blacklist", "[]"))
     except (KeyError, ValueError, tomllib.TOMLDecodeError):
         return
-    every = [(b[0], b[1]) for b in black]
-    m.reachable_left = len(reachable_frontiers(grid, robot, radius, min_size, every, excl_r))
+    # one flood fill: leave out what was blacklisted for another reason, then tell the walled-off
+    # entries (reachable anyway: a planner or centroid fault) from the rest (left reachable)
+    others = [(b[0], b[1]) for b in black if b[2] != "walled_off"]
     walled = [(b[0], b[1]) for b in black if b[2] == "walled_off"]
-    if walled:
-        others = [(b[0], b[1]) for b in black if b[2] != "walled_off"]
-        found = reachable_frontiers(grid, robot, radius, min_size, others, excl_r)
-        m.walled_off_reachable = len(found) - m.reachable_left
-    else:
-        m.walled_off_reachable = 0
+    found = reachable_frontiers(grid, robot, radius, min_size, others, excl_r)
+    hit = [any(abs(x - w[0]) < excl_r and abs(y - w[1]) < excl_r for w in walled) for x, y, _ in found]
+    m.walled_off_reachable = sum(hit)
+    m.reachable_left = len(found) - m.walled_off_reachable
 
 
 TIME_SHARES = ("drive", "turn", "look_around", "recovery", "refresh", "push", "stay")

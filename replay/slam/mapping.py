@@ -33,6 +33,13 @@ class Scan:
 class ScanBuilder:
     """Turns a depth image into a :class:`Scan` (vectorised; a few hundred µs at 160×120)."""
 
+    @classmethod
+    def from_config(cls, c, camera: PinholeCamera, mount_height: float) -> "ScanBuilder":
+        """The scan builder of a :class:`~replay.slam.config.SlamConfig`'s Grid/* parameters."""
+        return cls(camera, mount_height, c.grid_cell_size, c.grid_range_min, c.grid_range_max,
+                   c.grid_min_obstacle_height, c.grid_max_obstacle_height, c.grid_decimation,
+                   c.grid_ray_tracing, c.grid_depth_edge_step)
+
     def __init__(self, camera: PinholeCamera, mount_height: float, cell: float, range_min: float,
                  range_max: float, min_height: float, max_height: float, decimation: int,
                  ray_tracing: bool, edge_step: float = 0.0):

@@ -68,9 +68,7 @@ class OracleSlam:
         c = config
         self.cfg = config
         self.camera = camera
-        self.scans = ScanBuilder(camera, mount_height, c.grid_cell_size, c.grid_range_min, c.grid_range_max,
-                                 c.grid_min_obstacle_height, c.grid_max_obstacle_height, c.grid_decimation,
-                                 c.grid_ray_tracing, c.grid_depth_edge_step)
+        self.scans = ScanBuilder.from_config(c, camera, mount_height)
         self.grid = GlobalGrid(c.grid_cell_size, c.grid_occupied_ratio)
         self._T_map_world = np.linalg.inv(np.asarray(T_world_map, dtype=float))
         self._last_kf: np.ndarray | None = None

@@ -137,9 +137,7 @@ class Slam:
         self.odom = Odometry(camera, mount_height, c.odom_strategy, c.odom_depth_max, c.odom_iterations,
                              c.odom_planar, c.odom_fallback_iterations, c.odom_depth_outlier,
                              c.odom_depth_huber)
-        self.scans = ScanBuilder(camera, mount_height, c.grid_cell_size, c.grid_range_min, c.grid_range_max,
-                                 c.grid_min_obstacle_height, c.grid_max_obstacle_height, c.grid_decimation,
-                                 c.grid_ray_tracing, c.grid_depth_edge_step)
+        self.scans = ScanBuilder.from_config(c, camera, mount_height)
         self.grid = GlobalGrid(c.grid_cell_size, c.grid_occupied_ratio)
         self.graph = PoseGraph()
         self.keyframes: list[_Keyframe] = []

@@ -251,3 +251,31 @@ def test_planar_photometric_odometry_tracks_a_drive_and_a_turn_on_sensor_or_wobb
     drive, turn = errors[40], errors[-1]  # after 1 m forward; after a further 180° turn
     assert drive[0] < (0.08 if wobble else 0.03) and drive[1] < 1.0
     assert turn[0] < 0.08 and turn[1] < 2.0
+
+
+@pytest.mark.parametrize("method", ["point_to_plane", "intensity", "hybrid"])
+def test_a_registration_does_not_depend_on_where_its_images_lie_in_memory(recorded_log, method):
+    """The same two frames, copied to other addresses (with other allocations between), register
+    to the same bits.  Open3D's own pyramid (Intel IPP blur) did not: two copies 16 bytes apart
+    filtered to different last bits, so a recording and its replay drifted apart."""
+    from replay.log import LogReader
+    from replay.slam.odometry import Odometry, make_rgbd, pin_threads
+
+    pin_threads()
+    frames: dict[int, dict[str, np.ndarray]] = {}
+    with LogReader(recorded_log) as log:
+        cam = log.camera()
+        for m in log.messages(["/camera/color/image_raw", "/camera/depth/image_raw"]):
+            frames.setdefault(m.log_time_ns, {})[m.topic] = m.value
+    times = sorted(frames)
+    a, b = frames[times[20]], frames[times[23]]
+    rng = np.random.default_rng(0)
+    results, keep = set(), []
+    for _ in range(12):
+        keep.append(np.zeros(int(rng.integers(1, 200_000)), np.uint8))   # move the heap along
+        odo = Odometry(cam, 1.25, method, 4.0, [20, 10, 5], depth_outlier=0.07, depth_huber=0.05)
+        src = make_rgbd(a["/camera/color/image_raw"].copy(), a["/camera/depth/image_raw"].copy())
+        dst = make_rgbd(b["/camera/color/image_raw"].copy(), b["/camera/depth/image_raw"].copy())
+        reg = odo.register(src, dst, np.eye(4))
+        results.add((reg.T.tobytes(), reg.fitness, reg.inlier_rmse, reg.solved))
+    assert len(results) == 1

@@ -40,10 +40,11 @@ class SlamConfig:
                                       range=(0.001, 10.0))
     odom_depth_huber: float = param(0.05, "Huber threshold (m) of the registration's depth residuals; "
                                     "Open3D's depth_huber_delta", key="Odom/DepthHuberDelta", range=(0.001, 10.0))
-    odom_iterations: list[int] = param([20, 10, 5], "iterations per pyramid level, finest first",
+    odom_iterations: list[int] = param([20, 10, 5], "iterations per pyramid level, coarsest first (Open3D's order; "
+                                       "planar_intensity reads it finest first)",
                                        key="Odom/Iterations")
     odom_fallback_iterations: list[int] = param([15, 8], "iterations per pyramid level of the fallback "
-                                                "method, finest first", key="Odom/FallbackIterations")
+                                                "method, coarsest first", key="Odom/FallbackIterations")
     odom_keyframe_thr: float = param(0.6, "new keyframe when odometry fitness falls below this",
                                      key="Odom/KeyFrameThr", range=(0.0, 1.0))
     odom_keyframe_translation: float = param(0.3, "new keyframe after this translation from the last (m)",

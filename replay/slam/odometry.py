@@ -19,16 +19,14 @@ from replay.camera import PinholeCamera
 from replay.geometry import base_to_camera_optical, matrix_to_se2, se2_to_matrix
 
 _od = o3d.t.pipelines.odometry
-METHODS = {
-    "point_to_plane": _od.Method.PointToPlane,
-    "intensity": _od.Method.Intensity,
-    "hybrid": _od.Method.Hybrid,
-}
+# Open3D's dense methods, solved by replay.slam.pyramids.multi_scale on numpy-built pyramids
+METHODS = ("point_to_plane", "intensity", "hybrid")
 PLANAR = "planar_intensity"  # replay/slam/planar.py: direct photometric alignment in SE(2)
 
 
 def pin_threads() -> None:
-    """One CPU thread for Open3D and OpenCV: reductions then sum in a fixed order (bit-identical runs)."""
+    """One CPU thread for Open3D and OpenCV: reductions then sum in a fixed order (bit-identical
+    runs; the image pyramids the solver reads are numpy's, replay.slam.pyramids)."""
     import cv2
 
     o3d.utility.set_max_threads(1)
@@ -62,7 +60,7 @@ class Odometry:
         mount_height: camera height above the floor (m).
         strategy: ``point_to_plane``, ``intensity`` or ``hybrid``.
         depth_max: depth (m) beyond which pixels are ignored.
-        iterations: iterations per pyramid level, finest first.
+        iterations: iterations per pyramid level, coarsest first (Open3D's order).
         planar: project estimates to SE(2).
         depth_outlier, depth_huber: Open3D's depth_outlier_trunc and depth_huber_delta (m).
     """
@@ -75,14 +73,17 @@ class Odometry:
         self.K = o3c.Tensor(camera.K)
         self.T_bc = base_to_camera_optical(mount_height)
         self.T_cb = np.linalg.inv(self.T_bc)
-        self.method = METHODS.get(strategy, strategy)
+        self.method = strategy
         self._pyramids: dict[int, tuple[object, object]] = {}
+        self._frames: dict[int, tuple[object, object]] = {}
         self.depth_max = float(depth_max)
         self.criteria = [_od.OdometryConvergenceCriteria(int(n)) for n in iterations]
         self.fallback_criteria = [_od.OdometryConvergenceCriteria(int(n))
                                   for n in (fallback_iterations or iterations)]
-        self.params = _od.OdometryLossParams(depth_outlier_trunc=float(depth_outlier),
-                                             depth_huber_delta=float(depth_huber))
+        self.depth_outlier = float(depth_outlier)
+        self.depth_huber = float(depth_huber)
+        self.intensity_huber = 0.1   # Open3D's default intensity_huber_delta
+        self._levels = max(len(self.criteria), len(self.fallback_criteria))
         self.planar = planar
 
     def register(self, source: o3d.t.geometry.RGBDImage, target: o3d.t.geometry.RGBDImage,
@@ -92,23 +93,40 @@ class Odometry:
         Args:
             method: a strategy name overriding the default one (other than the default: run with the fallback iterations).
         """
-        meth = self.method if method is None else METHODS.get(method, method)
+        from replay.slam.pyramids import multi_scale
+
+        meth = self.method if method is None else method
         crit = self.criteria if meth == self.method else self.fallback_criteria
         if meth == PLANAR:
             return self._register_planar(source, target, guess, crit)
         init = self.T_cb @ guess @ self.T_bc
         try:
-            res = _od.rgbd_odometry_multi_scale(source, target, self.K, o3c.Tensor(init), 1.0,
-                                                self.depth_max, crit, meth, self.params)
+            T_cam, fitness, rmse = multi_scale(self._frame(source), self._frame(target), init, crit, meth,
+                                               self.depth_outlier, self.depth_huber, self.intensity_huber)
         except RuntimeError:
             # "Singular 6x6 linear system": too little structure or texture to solve
             return Registration(guess.copy(), 0.0, 0.0, 0.0, False)
-        T6 = self.T_bc @ res.transformation.numpy() @ self.T_cb
+        T6 = self.T_bc @ T_cam @ self.T_cb
         roll = math.atan2(T6[2, 1], T6[2, 2])
         pitch = math.asin(max(-1.0, min(1.0, -T6[2, 0])))
         oop = max(abs(T6[2, 3]), abs(roll), abs(pitch))
         T = se2_to_matrix(*matrix_to_se2(T6)) if self.planar else T6
-        return Registration(T, float(res.fitness), float(res.inlier_rmse), float(oop), True)
+        return Registration(T, float(fitness), float(rmse), float(oop), True)
+
+    def _frame(self, rgbd: o3d.t.geometry.RGBDImage):
+        """The frame's numpy-built pyramid (replay.slam.pyramids), cached like :meth:`_pyramid`."""
+        from replay.slam.pyramids import FramePyramid
+
+        key = id(rgbd)
+        hit = self._frames.get(key)
+        if hit is not None:
+            return hit[1]
+        pyr = FramePyramid(rgbd.color.as_tensor().numpy(), rgbd.depth.as_tensor().numpy()[..., 0],
+                           self.camera.K, self.depth_max, self._levels, self.depth_outlier)
+        if len(self._frames) >= 8:
+            self._frames.pop(next(iter(self._frames)))
+        self._frames[key] = (rgbd, pyr)
+        return pyr
 
     def _pyramid(self, rgbd: o3d.t.geometry.RGBDImage, levels: int):
         """The frame's gray and depth pyramid, cached for the last few frames seen: a keyframe

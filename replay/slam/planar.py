@@ -84,7 +84,8 @@ def align_planar(source: Pyramid, target: Pyramid, camera: PinholeCamera,
         camera: intrinsics at level 0.
         guess: the starting pose.
         depth_max: reference pixels deeper than this are not used.
-        iterations: Gauss-Newton iterations per level, finest first (as Open3D's).
+        iterations: Gauss-Newton iterations per level, finest first (Open3D's methods read the
+            same list coarsest first).
         huber: Huber threshold of the intensity residual (0-1).
         min_gradient: reference pixels with a smaller intensity gradient carry no information.
     """

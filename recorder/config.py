@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from recorder.agent.config import ExploreConfig, FollowerConfig, PlannerConfig
-from replay.config import ConfigError, apply_overrides, from_toml, param, to_toml
+from replay.config import ConfigError, apply_overrides, from_toml, param, to_dict, to_toml
 from replay.slam.config import MONO_DEFAULTS, SlamConfig, mono_overrides
 
 VARIANTS = ("base", "bump", "expand", "orient")
@@ -109,14 +109,21 @@ def variant_explore(variant: str) -> ExploreConfig:
     return cfg
 
 
-def make_config(variant: str = "orient", overrides: list[str] | None = None,
+def make_config(variant: str | None = None, overrides: list[str] | None = None,
                 toml_path: str | Path | None = None) -> Config:
     """Resolve a configuration: variant preset, the monocular mode's SLAM defaults
     (``replay.slam.config.MONO_DEFAULTS``, when ``recorder.mode`` resolves to ``mono``), then a TOML
     file, then ``--set`` overrides.
 
+    The variant follows one rule wherever it is chosen: ``variant`` (the command line's
+    ``--variant``) wins, then ``--set recorder.variant``, then the file's ``recorder.variant``,
+    then ``orient``.  Its preset fills the explore section, and explicit ``explore.*`` keys win
+    over the preset.  In a file, an ``explore.*`` value equal to what the file's own variant's
+    preset sets is the preset speaking, not a choice: so a log's whole ``config.toml`` run
+    with ``--variant base`` runs base, keeping only the keys that log really changed.
+
     Args:
-        variant: preset for the explore section.
+        variant: the explicit variant, or None where none was given on the command line.
         overrides: ``section.key=value`` strings.
         toml_path: optional TOML file of overrides.
 
@@ -124,15 +131,57 @@ def make_config(variant: str = "orient", overrides: list[str] | None = None,
         The resolved, validated configuration.
 
     Raises:
-        ConfigError: anything invalid, naming the key.
+        ConfigError: anything invalid, naming the key; ``variant`` and ``--set
+            recorder.variant`` disagreeing.
     """
     flat = _read_toml(toml_path) if toml_path is not None else []
-    cfg = _resolve(variant, [], flat, overrides)
+    # RTAB-Map's names may come bare: Grid/CellSize=0.1 is slam.Grid/CellSize=0.1
+    overrides = [f"slam.{o}" if "/" in o.partition("=")[0] and "." not in o.partition("=")[0] else o
+                 for o in (overrides or [])]
+    set_variant, overrides = _take_variant(overrides, "--set recorder.variant")
+    file_variant, flat = _take_variant(flat, f"recorder.variant in {toml_path}")
+    if variant is not None and set_variant is not None and set_variant != variant:
+        raise ConfigError(f"--variant {variant} and --set recorder.variant={set_variant} disagree: give one")
+    resolved = variant or set_variant or file_variant or "orient"
+    variant_explore(resolved)  # an unknown variant, named
+    flat = _without_preset(flat, file_variant or resolved)
+    cfg = _resolve(resolved, [], flat, overrides)
     if cfg.recorder.mode == "mono":
         # the mode is known only once everything is applied; then apply it all again on top of
         # the monocular defaults, so that the file and --set still win
-        cfg = _resolve(variant, mono_overrides("slam."), flat, overrides)
+        cfg = _resolve(resolved, mono_overrides("slam."), flat, overrides)
     return cfg
+
+
+def _take_variant(items: list[str], where: str) -> tuple[str | None, list[str]]:
+    """The last ``recorder.variant`` of ``key=value`` items, and the items without it."""
+    from replay.config import _parse_value
+    found = None
+    rest = []
+    for item in items:
+        key, _, raw = item.partition("=")
+        if key.strip() == "recorder.variant":
+            value = _parse_value(raw.strip())
+            if value not in VARIANTS:
+                raise ConfigError(f"{where}: {value!r} is not one of {', '.join(VARIANTS)}")
+            found = value
+        else:
+            rest.append(item)
+    return found, rest
+
+
+def _without_preset(flat: list[str], variant: str) -> list[str]:
+    """A file's items less the ``explore.*`` values its variant's preset sets anyway."""
+    from replay.config import _parse_value
+    preset = to_dict(variant_explore(variant))
+    keep = []
+    for item in flat:
+        key, _, raw = item.partition("=")
+        section, _, name = key.strip().partition(".")
+        if section == "explore" and name in preset and _parse_value(raw.strip()) == preset[name]:
+            continue
+        keep.append(item)
+    return keep
 
 
 def _resolve(variant: str, defaults: list[str], flat: list[str], overrides: list[str] | None) -> Config:
@@ -150,9 +199,12 @@ def _read_toml(toml_path: str | Path) -> list[str]:
 
     p = Path(toml_path)
     try:
-        text = p.read_text()
+        text = p.read_text(encoding="utf-8")
     except OSError as err:
         raise ConfigError(f"cannot read configuration {p}: {err.strerror}") from err
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{p}: not a TOML text file (byte {err.start} is not UTF-8 text; "
+                          "a log's configuration is its config.toml attachment)") from err
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:

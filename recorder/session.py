@@ -32,6 +32,13 @@ from replay.metrics.coverage import coverage_rel
 NS = 1_000_000_000
 
 
+def partial_path(out: str | Path) -> Path:
+    """Where ``vslam-record session`` records before the log is complete: a hidden
+    ``.NAME.partial`` beside the output (folder searches skip it; ``recover`` reads it)."""
+    out = Path(out)
+    return out.parent / f".{out.name}.partial"
+
+
 class SessionError(VslamError):
     """A session cannot start or cannot go on (bad scene, unwritable output, full disk)."""
 

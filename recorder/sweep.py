@@ -53,7 +53,8 @@ class Job:
 
 @dataclass
 class JobResult:
-    """How a job ended: ``done``, ``skipped`` or ``failed`` (with the last error)."""
+    """How a job ended: ``done``, ``skipped``, ``failed`` (with the last error) or
+    ``interrupted`` (Ctrl-C; recorded again by the next run)."""
 
     name: str
     status: str
@@ -65,6 +66,7 @@ class JobResult:
 @dataclass
 class SweepResult:
     results: list[JobResult] = field(default_factory=list)
+    interrupted: bool = False   # Ctrl-C: the jobs not in results did not run
 
     def count(self, status: str) -> int:
         return sum(r.status == status for r in self.results)
@@ -144,15 +146,54 @@ def is_complete(path: Path) -> bool:
         return False
 
 
-def run_job(job: Job, out_dir: str, retries: int = 2, timeout_s: float | None = None) -> JobResult:
+class Stop:
+    """Ctrl-C on a local sweep: no job starts after it, and the sessions running get SIGINT
+    (each finishes its file at the tick it is in) and are not retried."""
+
+    def __init__(self) -> None:
+        import threading
+        self.event = threading.Event()
+        self._lock = threading.Lock()
+        self._running: set[subprocess.Popen] = set()
+
+    def start(self, argv: list[str]) -> subprocess.Popen | None:
+        with self._lock:
+            if self.event.is_set():
+                return None
+            # its own process group: a terminal's Ctrl-C reaches the sweep only, which then
+            # stops each session once, here
+            proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                    start_new_session=True)
+            self._running.add(proc)
+            return proc
+
+    def finished(self, proc: subprocess.Popen) -> None:
+        with self._lock:
+            self._running.discard(proc)
+
+    def set(self) -> None:
+        import signal
+        with self._lock:
+            self.event.set()
+            for proc in self._running:
+                try:
+                    proc.send_signal(signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+
+
+def run_job(job: Job, out_dir: str, retries: int = 2, timeout_s: float | None = None,
+            stop: Stop | None = None) -> JobResult:
     """Run one job (skipping it if its complete log exists), retrying a crash ``retries`` times.
 
-    This is the job function of both backends.
+    This is the job function of both backends; ``stop`` (local backend) ends it early on Ctrl-C,
+    as ``interrupted``, without a retry and without keeping the session's unfinished log.
     """
     out = Path(out_dir)
     final = out / job.name
     if is_complete(final):
         return JobResult(job.name, "skipped")
+    stop = stop or Stop()
     tmp = out / f".{job.name}.partial"
     argv = [sys.executable, "-m", "recorder.cli", "session", "--scene", job.scene, "--variant", job.variant,
             "--mode", job.mode, "--duration", repr(job.duration), "--seed", str(job.seed), "-o", str(tmp),
@@ -162,21 +203,36 @@ def run_job(job: Job, out_dir: str, retries: int = 2, timeout_s: float | None = 
     for o in job.overrides:
         argv += ["--set", o]
     error = ""
+    attempt = 0
     for attempt in range(1, retries + 2):
+        proc = stop.start(argv)
+        if proc is None:
+            break
         try:
-            proc = subprocess.run(argv, capture_output=True, text=True, timeout=timeout_s)
+            stdout, stderr = proc.communicate(timeout=timeout_s)
         except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
             error = f"timed out after {timeout_s:g} s"
             continue
+        finally:
+            stop.finished(proc)
+        if stop.event.is_set():
+            break
         if proc.returncode == 0 and is_complete(tmp):
             os.replace(tmp, final)
-            lines = proc.stdout.strip().splitlines()
+            lines = stdout.strip().splitlines()
             return JobResult(job.name, "done", attempt, summary=lines[0] if lines else "")
-        err_lines = proc.stderr.strip().splitlines()
+        err_lines = stderr.strip().splitlines()
         error = err_lines[-1] if err_lines else f"exit code {proc.returncode}"
         if proc.returncode == 2:  # a user error (bad scene, bad parameter): retrying cannot help
             break
+    # the session's own unfinished files; the next run of the sweep records the job again
     tmp.unlink(missing_ok=True)
+    partial = tmp.parent / f".{tmp.name}.partial"
+    partial.unlink(missing_ok=True)
+    if stop.event.is_set():
+        return JobResult(job.name, "interrupted", attempt)
     return JobResult(job.name, "failed", attempt, error=error)
 
 
@@ -207,10 +263,21 @@ def run_sweep(jobs: list[Job], out_dir: str | Path, *, workers: int = 1, backend
         if backend == "local":
             from concurrent.futures import ThreadPoolExecutor, as_completed
             # threads suffice: every attempt is its own process
-            with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-                futures = [pool.submit(run_job, j, str(out), retries, timeout_s) for j in jobs]
+            stop = Stop()
+            pool = ThreadPoolExecutor(max_workers=max(1, workers))
+            try:
+                futures = [pool.submit(run_job, j, str(out), retries, timeout_s, stop) for j in jobs]
                 for f in as_completed(futures):
                     done(f.result())
+            except KeyboardInterrupt:
+                stop.set()
+                pool.shutdown(wait=True, cancel_futures=True)
+                for f in futures:
+                    if f.done() and not f.cancelled() and f.result().name not in {r.name for r in result.results}:
+                        done(f.result())
+                result.interrupted = True
+            finally:
+                pool.shutdown(wait=True)
         elif backend == "ray":
             _run_ray(jobs, out, workers, address, retries, timeout_s, done)
         else:

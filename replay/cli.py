@@ -9,13 +9,12 @@ libraries (torch, open3d) belong inside the command's function.
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import sys
 import warnings
 
 from replay import __version__
-from replay.errors import run_main
+from replay.errors import Parser, run_main
 
 PROG = "vslam-replay"
 
@@ -30,10 +29,10 @@ COMMAND_MODULES: tuple[str, ...] = (
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every registered subcommand."""
-    parser = argparse.ArgumentParser(prog=PROG, description="Replay, inspect and convert session logs.")
+    parser = Parser(prog=PROG, description="Replay, inspect and convert session logs.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=Parser)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
     return parser

@@ -257,7 +257,13 @@ def apply_overrides(obj: Any, overrides: Iterable[str]) -> Any:
             node = node[p]
         last = parts[-1]
         if last not in node:
-            raise ConfigError(f"unknown key {key!r}: {_suggest(last, list(node))}")
+            # suggestions name the whole key, section included (slam.Grid/CellSize)
+            prefix = ".".join(parts[:-1])
+            names = {(f"{prefix}.{k}" if prefix else k): k for k in node}
+            close = difflib.get_close_matches(last, list(names.values()), n=3, cutoff=0.5)
+            hint = (f"did you mean {', '.join(f'{prefix}.{c}' if prefix else c for c in close)}?" if close
+                    else f"valid keys: {', '.join(sorted(names))}")
+            raise ConfigError(f"unknown key {key!r}: {hint}")
         if isinstance(node[last], dict):
             raise ConfigError(f"{key!r} is a section, not a value")
         node[last] = _parse_value(raw.strip())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
 import traceback
 from typing import Callable
@@ -40,3 +41,26 @@ def run_main(fn: Callable[[list[str]], int], argv: list[str] | None, prog: str) 
         where = f"{err.filename}: " if err.filename else ""
         print(f"{prog}: error: {where}{err.strerror or err}", file=sys.stderr)
         return 2
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's help ends with its default; a help that states its own default (an
+    option whose default, None, means "all" or "none"), or a required option's, is left as
+    written."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.help and ("(default" in action.help or action.required):
+            return action.help
+        return super()._get_help_string(action)
+
+
+class Parser(argparse.ArgumentParser):
+    """Both tools' argument parser: a usage error is one line and exit 2, like every other
+    user error (argparse's own prints the usage, then the error), and help shows defaults."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str) -> None:
+        raise VslamError(message)

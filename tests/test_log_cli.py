@@ -77,8 +77,17 @@ def test_existing_output_is_not_overwritten_without_force(logs, tmp_path, capsys
         assert main(argv) == 2
         assert "--force" in capsys.readouterr().err
         assert target.read_text() == "precious"
+        # --force replaces only what this project wrote: not a user's file in the way ...
+        assert main(argv + ["--force"]) == 2
+        assert "in the way" in capsys.readouterr().err
+        assert target.read_text() == "precious"
+        # ... but its own earlier output
+        target.unlink()
+        assert main(argv) == 0
+        first = target.stat().st_mtime_ns
         assert main(argv + ["--force"]) == 0
-        assert target.exists() and (target.is_dir() or target.read_bytes() != b"precious")
+        assert target.exists() and target.stat().st_mtime_ns >= first
+        capsys.readouterr()
 
 
 def test_recover_says_what_was_lost(logs, tmp_path, capsys) -> None:

@@ -60,6 +60,11 @@ def test_recover_refuses_to_overwrite_without_force(tmp_path: Path) -> None:
     with pytest.raises(LogError, match="--force"):
         recover(cut, out)
     assert out.read_bytes() == b"keep me"
+    with pytest.raises(LogError, match="in the way"):  # --force replaces only what this project wrote
+        recover(cut, out, force=True)
+    assert out.read_bytes() == b"keep me"
+    out.unlink()
+    recover(cut, out)
     recover(cut, out, force=True)
     assert out.read_bytes()[:5] == b"\x89MCAP"
 

@@ -24,9 +24,12 @@ def _grid(known: int, shape=(40, 50), occupied: int = 0) -> OccupancyGrid:
 
 
 def _hand_log(path, counts_at: dict[float, int], gt_known: int = 1000, variant: str = "orient", seed: int = 0,
-              scene: str = "bench31/03", area: float = 32.0, losses_at: dict[float, int] | None = None):
+              scene: str = "bench31/03", area: float = 32.0, losses_at: dict[float, int] | None = None,
+              result: dict | None = None):
     losses_at = losses_at or {}
     with LogWriter(path) as log:
+        if result is not None:
+            log.add_metadata("result", result)
         log.add_metadata("session", {"scene": scene, "variant": variant, "mode": "rgbd", "seed": str(seed)})
         log.add_metadata("scene", {"spec": json.dumps({"id": scene, "area_m2": area})})
         log.write("/tf_static", [Transform("world", "map", np.eye(4))], 0)
@@ -42,13 +45,34 @@ def _hand_log(path, counts_at: dict[float, int], gt_known: int = 1000, variant: 
 
 
 def test_coverage_on_a_hand_built_log_equals_the_count_by_hand(tmp_path):
-    p = _hand_log(tmp_path / "h.mcap", {15.0: 200, 30.0: 500, 60.0: 960}, gt_known=1000)
+    p = _hand_log(tmp_path / "h.mcap", {15.0: 200, 30.0: 500, 60.0: 960}, gt_known=1000,
+                  result={"done": "true", "duration_s": "60.0", "end_reason": "explored"})
     m = evaluate_log(p)
     assert m.gt_known_m2 == pytest.approx(1000 * RES * RES)
     assert m.coverage_at(15) == (pytest.approx(200 * RES * RES), pytest.approx(0.2))
     assert m.coverage_at(45) == (pytest.approx(500 * RES * RES), pytest.approx(0.5))
     assert m.coverage_at(240) == (pytest.approx(960 * RES * RES), pytest.approx(0.96))
     assert m.coverage_at(10) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("result", [{"done": "false", "duration_s": "60.0", "end_reason": "duration"},
+                                    {"done": "false", "interrupted": "true", "duration_s": "60.0",
+                                     "end_reason": "interrupted"},
+                                    None])
+def test_coverage_after_a_session_cut_short_is_empty_not_carried_forward(tmp_path, result):
+    """Only a session that ended done stands for the time after its end; one cut by its
+    length, by Ctrl-C, or a log without a result record says nothing about it."""
+    p = _hand_log(tmp_path / "cut.mcap", {15.0: 200, 30.0: 500, 60.0: 960}, result=result)
+    out = tmp_path / "rep"
+    out.mkdir()
+    summary, _ = write_report([evaluate_log(p)], out, map_images=False, include_incomplete=True)
+    import pyarrow.parquet as pq
+    row = pq.read_table(out / "sessions.parquet").to_pylist()[0]
+    assert row["coverage_rel_60"] == pytest.approx(0.96)
+    assert row["coverage_rel_75"] is None and row["coverage_rel_240"] is None
+    assert row["coverage_rel_end"] == pytest.approx(0.96)
+    assert summary["orient"]["coverage_rel_small"]["240"] is None
+    assert summary["orient"]["coverage_rel_small"]["60"] == pytest.approx(0.96)
 
 
 def test_bumps_are_runs_of_blocked_forward_ticks_counted_by_hand(tmp_path):
@@ -133,7 +157,8 @@ def test_a_report_is_produced_for_logs_of_two_variants(tmp_path):
             for i, v in enumerate(("base", "orient")) for s in (0, 1)]
     out = tmp_path / "report"
     out.mkdir()
-    summary = write_report([evaluate_log(p) for p in logs], out, compare=True)
+    summary, warnings = write_report([evaluate_log(p) for p in logs], out, compare=True)
+    assert warnings == []
     assert list(summary) == ["base", "orient"]
     assert summary["base"]["finished"] == 0.0 and summary["orient"]["finished"] == 1.0
     assert summary["orient"]["finish_time_s"] == pytest.approx(90.0)
@@ -142,5 +167,5 @@ def test_a_report_is_produced_for_logs_of_two_variants(tmp_path):
                  "coverage_small.png", "coverage_gains_small.png"):
         assert (out / name).stat().st_size > 0, name
     text = (out / "report.md").read_text()
-    assert "| Base version (explore_lite) | 2.0 | 0.00 of 1 |" in text
-    assert "| Orientation coef | 1.0 | 1.00 of 1 | 90 |" in text
+    assert "| Base version (explore_lite) | 2.0 | 0 of 1 |" in text
+    assert "| Orientation coef | 1.0 | 1 of 1 | 90 |" in text

@@ -86,11 +86,14 @@ def test_eval_writes_the_report_with_the_issue_keys(recorded_log, tmp_path):
     assert set(e["coverage_rel_small"]) == {str(c) for c in CHECKPOINTS_S}
     table = pq.read_table(tmp_path / "report" / "sessions.parquet").to_pylist()
     assert len(table) == 1 and table[0]["scene"] == "bench31/03"
-    # coverage never decreases between checkpoints of an exploring robot by more than map noise
-    rel = [table[0][f"coverage_rel_{c}"] for c in CHECKPOINTS_S]
-    assert rel[0] > 0.3 and rel[-1] >= rel[0] - 0.05
+    # an 8 s session, cut by its length: it says nothing about 15 s and later (no coverage is
+    # carried past its end), and its own end is there
+    assert all(table[0][f"coverage_rel_{c}"] is None for c in CHECKPOINTS_S)
+    assert table[0]["coverage_rel_end"] > 0.3 and table[0]["incomplete"] is None
     assert "| Orientation coef |" in (tmp_path / "report" / "table.md").read_text()
-    assert (tmp_path / "report" / "coverage_small.png").stat().st_size > 1000
+    # no checkpoint to draw: no curve is invented, and the report links no missing figure
+    assert not (tmp_path / "report" / "coverage_small.png").exists()
+    assert "coverage_small.png" not in (tmp_path / "report" / "report.md").read_text()
 
 
 def test_eval_refuses_an_existing_report_and_bad_inputs(tmp_path):

@@ -78,9 +78,9 @@ def test_the_robot_explores_beyond_its_initial_look_around(tmp_path):
     assert m.path_length_m > 2.0
 
 
-def _start_cli(out: Path, duration: float = 120.0) -> subprocess.Popen:
+def _start_cli(out: Path, duration: float = 120.0, *extra: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "recorder.cli", "session", "--scene", SCENE, "--duration",
-                             str(duration), "-o", str(out), "-q"], stdout=subprocess.PIPE,
+                             str(duration), "-o", str(out), "-q", *extra], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
 
 
@@ -97,19 +97,28 @@ def _replay(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "replay.cli", *args], capture_output=True, text=True)
 
 
-def test_a_sigkilled_recording_is_readable_and_recoverable(tmp_path):
+def test_a_sigkilled_recording_is_readable_and_recoverable(tmp_path, recorded_log):
+    """Killed while it records over an earlier log (--force): the earlier log is untouched, and
+    the new recording is in its .partial, which info reads and recover completes."""
     import json
+    import shutil
+
+    from recorder.session import partial_path
     out = tmp_path / "killed.mcap"
-    proc = _start_cli(out)
-    _wait_for_data(out)
+    shutil.copy(recorded_log, out)
+    before = out.read_bytes()
+    proc = _start_cli(out, 120.0, "--force")
+    part = partial_path(out)
+    _wait_for_data(part)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
-    info = _replay("info", str(out), "--json")
+    assert out.read_bytes() == before
+    info = _replay("info", str(part), "--json")
     assert info.returncode == 0, info.stderr
     facts = json.loads(info.stdout.strip().splitlines()[-1])
     assert facts["complete"] is False
     assert facts["topics"]["/camera/color/image_raw"]["count"] > 0
-    rec = _replay("recover", str(out), "-o", str(tmp_path / "fixed.mcap"))
+    rec = _replay("recover", str(part), "-o", str(tmp_path / "fixed.mcap"))
     assert rec.returncode == 0, rec.stderr
     with LogReader(tmp_path / "fixed.mcap") as log:
         assert log.complete
@@ -117,9 +126,10 @@ def test_a_sigkilled_recording_is_readable_and_recoverable(tmp_path):
 
 
 def test_sigint_finishes_the_file_cleanly(tmp_path):
+    from recorder.session import partial_path
     out = tmp_path / "interrupted.mcap"
     proc = _start_cli(out)
-    _wait_for_data(out)
+    _wait_for_data(partial_path(out))
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
@@ -131,7 +141,7 @@ def test_sigint_finishes_the_file_cleanly(tmp_path):
 @pytest.mark.parametrize("args,needle", [
     (["--scene", "bench31/99"], "members 01 to 31"),
     (["--scene", "apartment:1:5"], "impossible"),
-    (["--variant", "fancy"], "unknown variant"),
+    (["--variant", "fancy"], "invalid choice: 'fancy'"),
     (["--duration", "0"], "positive"),
     (["--duration", "-3"], "positive"),
     (["--set", "explore.gain_scal=1"], "gain_scale"),
@@ -157,12 +167,18 @@ def test_an_existing_output_is_not_overwritten_without_force(tmp_path):
     assert out.read_bytes() == b"precious"
 
 
-def test_a_full_disk_ends_the_session_with_one_clear_line():
+def test_a_device_as_the_output_is_refused_with_one_clear_line():
+    """A log is recorded beside its output and moved into place, which would replace the node
+    itself: /dev/full is refused before anything runs (a full disk: the tiny tmpfs test below)."""
+    import stat
+    before = os.stat("/dev/full")
     r = subprocess.run([sys.executable, "-m", "recorder.cli", "session", "--scene", SCENE, "--duration", "3",
                         "-o", "/dev/full", "--force", "-q"], capture_output=True, text=True)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "No space left on device" in lines[0], r.stderr
+    assert len(lines) == 1 and "not a regular file" in lines[0], r.stderr
+    after = os.stat("/dev/full")
+    assert stat.S_ISCHR(after.st_mode) and after.st_rdev == before.st_rdev
 
 
 def test_a_log_cut_short_by_a_full_disk_is_readable_up_to_that_point(tmp_path):
@@ -176,10 +192,12 @@ def test_a_log_cut_short_by_a_full_disk_is_readable_up_to_that_point(tmp_path):
         r = subprocess.run([sys.executable, "-m", "recorder.cli", "session", "--scene", SCENE, "--duration", "20",
                             "-o", str(out), "-q"], capture_output=True, text=True)
         assert r.returncode == 2 and "No space left on device" in r.stderr
+        from recorder.session import partial_path
+        assert str(partial_path(out)) in r.stderr and not out.exists()
         import warnings
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            with LogReader(out) as log:
+            with LogReader(partial_path(out)) as log:
                 assert not log.complete
                 assert log.topics["/camera/color/image_raw"].count > 0
     finally:

@@ -52,7 +52,7 @@ def test_sweep_cli_summarises_and_rejects_bad_input(tmp_path):
     r = subprocess.run(cli + ["--suite", "bench31", "--scenes", "01", "--variants", "orient", "--duration", "1",
                               "-o", str(tmp_path / "s")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    assert "1 jobs: 1 done, 0 skipped, 0 failed" in r.stdout
+    assert "1 job: 1 done, 0 skipped, 0 failed" in r.stdout
     for bad, needle in ((["--suite", "nosuch"], "unknown suite"), (["--suite", "bench31", "--variants", "x"],
                                                                   "unknown variant"),
                         (["--suite", "bench31", "--repeats", "0"], "at least 1")):

@@ -37,14 +37,16 @@ def main() -> int:
 
     m = evaluate_log(log)
     title = f"{m.scene} ({m.area_m2:g} m²), variant {m.variant}, {m.duration_s:.0f} s"
-    plot_maps(m.final_map, m.ground_truth, m.T_world_map, out / "maps.png", trajectory=m.trajectory, title=title)
+    plot_maps(m.final_map, m.ground_truth, m.T_world_map, out / "maps.png", trajectory=m.trajectory, title=title,
+              slam_path=m.slam_trajectory)
     plot_coverage({m.variant: (m.times_s, m.coverage_rel)}, out / "coverage.png", title=title)
     lines = [title,
              f"relative coverage at the end: {100 * (m.coverage_rel[-1] if m.coverage_rel else 0):.1f} %",
              f"finished (95 %): {'yes, at %.0f s' % m.finish_time_s if m.finished else 'no'}",
              f"tracking losses: {m.losses}", f"path length: {m.path_length_m:.1f} m",
              "coverage at checkpoints (s: m², %): " + ", ".join(
-                 f"{cp}: {a:.1f}, {100 * r:.0f}" for cp, (a, r) in m.checkpoints().items() if cp <= m.duration_s + 1)]
+                 f"{cp}: {ar[0]:.1f}, {100 * ar[1]:.0f}" for cp, ar in m.checkpoints().items()
+                 if ar is not None and cp <= m.duration_s + 1)]
     (out / "summary.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     from replay.cli import main as replay_main

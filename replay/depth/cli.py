@@ -7,54 +7,80 @@ import json
 import math
 
 from replay.depth.config import LOSS_NAMES
+from replay.errors import HelpFormatter as _HelpFormatter
 
 
 def _scenes(text: str | None) -> list[str]:
     return [s for s in (text or "").split(",") if s]
 
 
+def _max_pairs(value: int | None) -> None:
+    from replay.depth.train import check_max_pairs
+    check_max_pairs(value, "--max-pairs")
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the dataset, train-depth and eval-depth subcommands."""
-    p = sub.add_parser("dataset", help="write the image–depth pairs of logs into Parquet shards")
+    fmt = {"formatter_class": _HelpFormatter}
+    p = sub.add_parser("dataset", help="write the image–depth pairs of logs into Parquet shards", **fmt)
     p.add_argument("inputs", nargs="+", metavar="LOG_OR_DIR", help="session logs, or folders of them")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="the dataset folder")
-    p.add_argument("--stride", type=int, default=1, metavar="K", help="keep every K-th frame (default 1)")
-    p.add_argument("--val-frac", type=float, default=0.1, help="fraction of scenes for val (default 0.1)")
-    p.add_argument("--test-frac", type=float, default=0.1, help="fraction of scenes for test (default 0.1)")
-    p.add_argument("--val-scenes", metavar="IDS", help="comma-separated scene ids for val (overrides fractions)")
-    p.add_argument("--test-scenes", metavar="IDS", help="comma-separated scene ids for test (overrides fractions)")
-    p.add_argument("--force", action="store_true", help="overwrite DIR if it exists")
+    p.add_argument("--stride", type=int, default=1, metavar="K", help="keep every K-th frame")
+    p.add_argument("--val-frac", type=float, default=0.1, metavar="F",
+                   help="fraction of the scenes for val (rounded; below val + test = 1 train keeps a scene)")
+    p.add_argument("--test-frac", type=float, default=0.1, metavar="F",
+                   help="fraction of the scenes for test (rounded; below val + test = 1 train keeps a scene)")
+    p.add_argument("--val-scenes", metavar="IDS",
+                   help="comma-separated scene ids for val; naming scenes (here or in --test-scenes) "
+                        "replaces both fractions (default: none, use the fractions)")
+    p.add_argument("--test-scenes", metavar="IDS",
+                   help="comma-separated scene ids for test; naming scenes (here or in --val-scenes) "
+                        "replaces both fractions (default: none, use the fractions)")
+    p.add_argument("--eval-only", action="store_true",
+                   help="allow every scene in val/test (an empty train split): a dataset of held-out "
+                        "scenes for eval-depth only")
+    p.add_argument("--force", action="store_true", help="replace DIR if an earlier dataset command wrote it")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="also print the summary as one JSON object (last line)")
     p.set_defaults(func=cmd_dataset)
 
-    p = sub.add_parser("train-depth", help="pretrain the depth network, or fine-tune it with --init")
+    p = sub.add_parser("train-depth", help="pretrain the depth network, or fine-tune it with --init", **fmt)
     p.add_argument("data", metavar="DATA", help="a dataset folder (train split trained, val split evaluated)")
     p.add_argument("-o", "--output", required=True, metavar="CKPT", help="the checkpoint to write")
-    p.add_argument("--init", metavar="CKPT", help="fine-tune from this checkpoint")
-    p.add_argument("--epochs", type=int, default=10)
-    p.add_argument("--batch-size", type=int, default=16)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--loss", default="berhu", choices=LOSS_NAMES)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=1, help="CPU threads, pinned (default 1)")
-    p.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
-    p.add_argument("--size", metavar="HxW", help="network input size for pretraining (default 128x160)")
-    p.add_argument("--width-mult", type=float, default=1.0, help="MobileNet width multiplier (pretraining)")
+    p.add_argument("--init", metavar="CKPT", help="fine-tune from this checkpoint (default: none, pretrain)")
+    p.add_argument("--epochs", type=int, default=10, metavar="N", help="passes over the train split")
+    p.add_argument("--batch-size", type=int, default=16, metavar="B", help="pairs per step")
+    p.add_argument("--lr", type=float, default=1e-3, help="peak learning rate (cosine schedule down to lr/10)")
+    p.add_argument("--loss", default="berhu", choices=LOSS_NAMES, help="training loss (see docs/depth.md)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the weights, shuffling and flips")
+    p.add_argument("--threads", type=int, default=1, metavar="T", help="CPU threads, pinned")
+    p.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
+                   help="where to train (auto: CUDA when present)")
+    p.add_argument("--size", metavar="HxW", help="network input size for pretraining (default: 128x160)")
+    p.add_argument("--width-mult", type=float, default=1.0, metavar="M",
+                   help="MobileNet width multiplier (pretraining)")
     p.add_argument("--no-coords", action="store_true",
                    help="no image-coordinate input channels (pretraining; see docs/depth.md)")
-    p.add_argument("--max-pairs", type=int, help="use at most this many pairs per split")
+    p.add_argument("--max-pairs", type=int, metavar="N",
+                   help="use at most N pairs per split, N >= 1 (default: all)")
     p.add_argument("--no-flip", action="store_true", help="no random horizontal flips")
-    p.add_argument("--force", action="store_true", help="overwrite CKPT if it exists")
+    p.add_argument("--force", action="store_true", help="replace CKPT if it is a checkpoint")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="also print the result as one JSON object (last line)")
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser("eval-depth", help="depth metrics of a checkpoint on a dataset split")
+    p = sub.add_parser("eval-depth", help="depth metrics of a checkpoint on a dataset split", **fmt)
     p.add_argument("data", metavar="DATA", help="a dataset folder")
     p.add_argument("checkpoint", metavar="CKPT", help="a train-depth checkpoint")
-    p.add_argument("--split", default="test", choices=("train", "val", "test"))
-    p.add_argument("--batch-size", type=int, default=16)
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
-    p.add_argument("--max-pairs", type=int)
+    p.add_argument("--split", default="test", choices=("train", "val", "test"), help="the split to evaluate")
+    p.add_argument("--batch-size", type=int, default=16, metavar="B", help="images per network call")
+    p.add_argument("--threads", type=int, default=1, metavar="T", help="CPU threads, pinned")
+    p.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
+                   help="where to run the network (auto: CUDA when present)")
+    p.add_argument("--max-pairs", type=int, metavar="N",
+                   help="evaluate at most N pairs of the split, N >= 1 (default: all)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_eval)
 
 
@@ -63,9 +89,30 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
     s = write_dataset(args.inputs, args.output, stride=args.stride, val_frac=args.val_frac,
                       test_frac=args.test_frac, val_scenes=_scenes(args.val_scenes),
-                      test_scenes=_scenes(args.test_scenes), force=args.force, progress=True)
+                      test_scenes=_scenes(args.test_scenes), force=args.force, progress=not args.quiet,
+                      require_train=not args.eval_only)
     print(f"{args.output}: {s.describe()}")
+    if args.json:
+        print(json.dumps(_jsonable(s), sort_keys=True))
     return 0
+
+
+def _jsonable(obj) -> dict:
+    """A result dataclass as a JSON object (paths as strings)."""
+    import dataclasses
+    from pathlib import Path
+
+    def conv(v):
+        if isinstance(v, Path):
+            return str(v)
+        if isinstance(v, dict):
+            return {str(k): conv(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [conv(x) for x in v]
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        return v
+    return conv(dataclasses.asdict(obj) if dataclasses.is_dataclass(obj) else dict(obj))
 
 
 def _size(text: str | None) -> tuple[int, int] | None:
@@ -85,6 +132,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from replay.depth.errors import DepthError
     from replay.depth.train import train_depth
 
+    _max_pairs(args.max_pairs)
     cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, loss=args.loss, seed=args.seed,
                       threads=args.threads, device=args.device, flip=not args.no_flip)
     model_cfg = None
@@ -98,18 +146,26 @@ def cmd_train(args: argparse.Namespace) -> int:
         model_cfg = ModelConfig(height=h, width=w, width_mult=args.width_mult, coords=not args.no_coords,
                                 rgb_mean=stats.get("mean", [0.5] * 3), rgb_std=stats.get("std", [0.25] * 3))
     r = train_depth(args.data, args.output, init=args.init, cfg=cfg, model_cfg=model_cfg, force=args.force,
-                    max_pairs=args.max_pairs)
+                    max_pairs=args.max_pairs, progress=not args.quiet)
     print(r.describe())
     if r.loss_plot:
         print(f"loss curve: {r.loss_plot}")
+    if args.json:
+        print(json.dumps(_jsonable(r), sort_keys=True))
     return 0
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    from replay.depth.errors import DepthError
     from replay.depth.train import evaluate_depth
 
+    _max_pairs(args.max_pairs)
+    for flag, v in (("--batch-size", args.batch_size), ("--threads", args.threads)):
+        if v < 1:
+            raise DepthError(f"{flag} must be at least 1, got {v}")
     r = evaluate_depth(args.data, args.checkpoint, split=args.split, batch_size=args.batch_size,
-                       device=args.device, threads=args.threads, max_pairs=args.max_pairs, progress=not args.json)
+                       device=args.device, threads=args.threads, max_pairs=args.max_pairs,
+                       progress=not (args.json or args.quiet))
     if args.json:
         print(json.dumps(r, sort_keys=True, default=lambda v: None if isinstance(v, float) and math.isnan(v) else v))
         return 0

@@ -6,6 +6,7 @@ checkpoint loads with ``torch.load(..., weights_only=True)``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
@@ -65,7 +66,13 @@ class ModelConfig:
             raise DepthError(f"model depth range [{self.min_depth}, {self.max_depth}] is empty")
         if not isinstance(self.coords, bool):
             raise DepthError(f"model coords {self.coords!r} must be true or false")
-        if len(self.rgb_mean) != 3 or len(self.rgb_std) != 3 or min(self.rgb_std) <= 0:
+        for name in ("rgb_mean", "rgb_std"):
+            v = getattr(self, name)
+            numbers = isinstance(v, (list, tuple)) and all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
+            if not numbers or len(v) != 3:
+                raise DepthError(f"model {name} {v!r} must be 3 finite numbers")
+        if min(self.rgb_std) <= 0:
             raise DepthError("model rgb_mean / rgb_std need 3 values, std > 0")
 
     def to_dict(self) -> dict[str, Any]:
@@ -112,8 +119,8 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "threads"):
             if getattr(self, name) < 1:
                 raise DepthError(f"train {name} must be >= 1, got {getattr(self, name)}")
-        if self.lr <= 0:
-            raise DepthError(f"train lr must be > 0, got {self.lr}")
+        if not self.lr > 0 or not math.isfinite(self.lr):
+            raise DepthError(f"train lr must be a finite number > 0, got {self.lr}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -46,7 +46,7 @@ class PairDataset(torch.utils.data.Dataset):
         max_pairs: keep the first ``max_pairs`` pairs only (quick experiments).
 
     Raises:
-        DepthError: not a dataset, unknown split, a missing or corrupt shard.
+        DepthError: not a dataset, unknown split, ``max_pairs`` < 1, a missing or corrupt shard.
     """
 
     def __init__(self, root: str | os.PathLike[str], split: str = "train",
@@ -55,6 +55,8 @@ class PairDataset(torch.utils.data.Dataset):
 
         if split not in SPLITS:
             raise DepthError(f"unknown split {split!r}: valid splits are {', '.join(SPLITS)}")
+        if max_pairs is not None and (isinstance(max_pairs, bool) or not isinstance(max_pairs, int) or max_pairs < 1):
+            raise DepthError(f"max_pairs must be at least 1 (or None for every pair), got {max_pairs!r}")
         self.root = Path(root)
         self.info = read_info(root)
         self.split = split

@@ -66,6 +66,33 @@ def assign_splits(scenes: Iterable[str], val_frac: float = 0.1, test_frac: float
     return out
 
 
+def _split_options(val_frac: float, test_frac: float, val_scenes: Sequence[str],
+                   test_scenes: Sequence[str]) -> str:
+    """The options that chose the split, as the user gave them."""
+    if val_scenes or test_scenes:
+        named = [f"--{k}-scenes {','.join(v)}" for k, v in (("val", val_scenes), ("test", test_scenes)) if v]
+        return " ".join(named)
+    return f"--val-frac {val_frac:g} --test-frac {test_frac:g}"
+
+
+def check_train_split(split_of: dict[str, str], val_frac: float = 0.1, test_frac: float = 0.1,
+                      val_scenes: Sequence[str] = (), test_scenes: Sequence[str] = ()) -> None:
+    """Refuse a split that leaves no scene for training.
+
+    Raises:
+        DepthError: naming the scenes of each split and the options that put them there.
+    """
+    if not split_of or any(sp == "train" for sp in split_of.values()):
+        return
+    where = "; ".join(f"{sp}: {', '.join(sorted(sc for sc, s in split_of.items() if s == sp))}"
+                      for sp in SPLITS if sp in split_of.values())
+    fix = ("leave at least one scene out of --val-scenes/--test-scenes" if val_scenes or test_scenes
+           else "lower --val-frac/--test-frac to sum below 1")
+    raise DepthError(
+        f"the train split would be empty: {_split_options(val_frac, test_frac, val_scenes, test_scenes)} "
+        f"holds out every scene ({where}); {fix}, or pass --eval-only for a dataset that only eval-depth reads")
+
+
 class _Stats:
     """Streaming per-channel RGB and depth statistics (sums in float64)."""
 
@@ -200,7 +227,7 @@ class DatasetSummary:
 def write_dataset(inputs: Sequence[str | os.PathLike[str]], out: str | os.PathLike[str], *, stride: int = 1,
                   val_frac: float = 0.1, test_frac: float = 0.1, val_scenes: Sequence[str] = (),
                   test_scenes: Sequence[str] = (), force: bool = False, group_rows: int = 64,
-                  shard_rows: int = 1024, progress: bool = False) -> DatasetSummary:
+                  shard_rows: int = 1024, progress: bool = False, require_train: bool = False) -> DatasetSummary:
     """Write the image–depth pairs of logs into a dataset folder (atomically).
 
     Args:
@@ -210,10 +237,14 @@ def write_dataset(inputs: Sequence[str | os.PathLike[str]], out: str | os.PathLi
         val_frac, test_frac, val_scenes, test_scenes: the split by scene (:func:`assign_splits`).
         group_rows, shard_rows: rows per Parquet row group and per shard file.
         progress: a tqdm bar over the logs.
+        require_train: refuse a split that leaves the train split empty, before anything is
+            written (``vslam-replay dataset`` sets it unless ``--eval-only``; off here, for
+            held-out datasets that are only evaluated).
 
     Raises:
-        DepthError: no logs, a log without depth or color, no pairs at all, bad split.
-        LogError: the output exists without ``force``.
+        DepthError: no logs, a log without depth or color, no pairs at all, bad split, an
+            empty train split with ``require_train``.
+        LogError: the output exists without ``force``, or is or holds an input.
     """
     from replay.log.output import atomic_output
 
@@ -226,14 +257,16 @@ def write_dataset(inputs: Sequence[str | os.PathLike[str]], out: str | os.PathLi
     if unknown:
         raise DepthError(f"split names scene(s) {', '.join(unknown)} that no log holds; "
                          f"scenes: {', '.join(sorted(split_of))}")
-    with atomic_output(out, force) as tmp:
+    if require_train:
+        check_train_split(split_of, val_frac, test_frac, val_scenes, test_scenes)
+    with atomic_output(out, force, kind="dataset", inputs=[*inputs, *logs]) as tmp:
         (tmp / "data").mkdir(parents=True)
         writers = {s: _SplitWriter(tmp / "data", s, group_rows, shard_rows) for s in SPLITS}
         sessions = []
         bar = None
         if progress:
             from tqdm import tqdm
-            bar = tqdm(total=len(sources), unit="log", desc="dataset")
+            bar = tqdm(total=len(sources), unit="log", desc="dataset", disable=None)
         try:
             for src in sources:
                 w = writers[split_of[src.scene]]
@@ -253,6 +286,10 @@ def write_dataset(inputs: Sequence[str | os.PathLike[str]], out: str | os.PathLi
         total = sum(w.pairs for w in writers.values())
         if total == 0:
             raise DepthError(f"no image–depth pairs in {', '.join(map(str, logs))}")
+        if require_train and writers["train"].pairs == 0:
+            scenes = sorted(sc for sc, sp in split_of.items() if sp == "train")
+            raise DepthError(f"the train split would be empty: its scene(s) {', '.join(scenes)} gave no "
+                             f"image–depth pairs; nothing was written")
         shapes = set().union(*(w.shapes for w in writers.values()))
         hw: list[int | None] = list(next(iter(shapes))) if len(shapes) == 1 else [None, None]
         all_stats = _Stats()

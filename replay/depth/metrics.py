@@ -8,9 +8,21 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 
 NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "delta1", "delta2", "delta3")
+
+
+def evaluated(target: torch.Tensor, min_depth: float, max_depth: float) -> torch.Tensor:
+    """The ground-truth pixels the metrics use: finite and in [min_depth, max_depth]."""
+    return torch.isfinite(target) & (target >= min_depth) & (target <= max_depth)
+
+
+def valid_pixels(target: torch.Tensor | np.ndarray, min_depth: float = 0.05, max_depth: float = 10.0) -> int:
+    """How many ground-truth pixels the metrics would use (0: they would all be NaN)."""
+    t = torch.from_numpy(target) if isinstance(target, np.ndarray) else target
+    return int(evaluated(t, min_depth, max_depth).sum())
 
 
 class DepthMetrics:
@@ -29,7 +41,7 @@ class DepthMetrics:
     @torch.no_grad()
     def update(self, pred: torch.Tensor, target: torch.Tensor) -> None:
         """Add a batch: ``pred`` and ``target`` of the same shape, metres; target 0 = missing."""
-        mask = torch.isfinite(target) & (target >= self.min_depth) & (target <= self.max_depth)
+        mask = evaluated(target, self.min_depth, self.max_depth)
         t = target[mask].double()
         p = pred[mask].double().clamp(self.min_depth, self.max_depth)
         if t.numel() == 0:

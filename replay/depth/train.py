@@ -23,8 +23,8 @@ from replay.depth.data import PairDataset
 from replay.depth.dataset import fingerprint, read_info
 from replay.depth.errors import DepthError
 from replay.depth.infer import DepthSource, pick_device, pinned_threads
-from replay.depth.losses import LOSSES
-from replay.depth.metrics import DepthMetrics
+from replay.depth.losses import LOSSES, valid_mask
+from replay.depth.metrics import DepthMetrics, valid_pixels
 from replay.depth.model import FastDepth, build_model
 
 
@@ -81,6 +81,22 @@ def weights_hash(model: torch.nn.Module) -> str:
     return h.hexdigest()
 
 
+def check_max_pairs(max_pairs: int | None, what: str = "max_pairs") -> None:
+    """Raises DepthError unless ``max_pairs`` is None (every pair) or at least 1."""
+    if max_pairs is not None and (isinstance(max_pairs, bool) or not isinstance(max_pairs, int) or max_pairs < 1):
+        raise DepthError(f"{what} must be at least 1 (or left out for every pair), got {max_pairs!r}")
+
+
+def _check_evaluable(ds: PairDataset, data: str | os.PathLike[str], min_depth: float, max_depth: float,
+                     what: str) -> None:
+    """Refuse a split whose metrics would be NaN: no pairs, or no ground-truth pixel in range."""
+    if len(ds) == 0:
+        raise DepthError(f"{data}: {what}: no pairs to evaluate")
+    if valid_pixels(ds.depth, min_depth, max_depth) == 0:
+        raise DepthError(f"{data}: {what}: none of its {len(ds)} pairs has a ground-truth depth pixel in "
+                         f"[{min_depth:g}, {max_depth:g}] m, so no metric can be computed")
+
+
 def train_depth(data: str | os.PathLike[str], out: str | os.PathLike[str], *, init: str | os.PathLike[str] | None = None,
                 cfg: TrainConfig | None = None, model_cfg: ModelConfig | None = None, force: bool = False,
                 progress: bool = True, plot: bool = True, max_pairs: int | None = None) -> TrainResult:
@@ -97,13 +113,16 @@ def train_depth(data: str | os.PathLike[str], out: str | os.PathLike[str], *, in
         max_pairs: use at most this many pairs per split.
 
     Raises:
-        DepthError: an empty train split, a bad dataset or init checkpoint.
-        LogError: ``out`` exists without ``force``.
+        DepthError: an empty train split, a val split without valid depth, ``max_pairs`` < 1,
+            a bad dataset or init checkpoint.
+        LogError: ``out`` exists without ``force``, or is one of the inputs.
     """
     from replay.log.output import check_output
 
     cfg = cfg or TrainConfig()
-    out = check_output(out, force)
+    check_max_pairs(max_pairs)
+    inputs = [data] + ([init] if init is not None else [])
+    out = check_output(out, force, kind="checkpoint", inputs=inputs)
     info = read_info(data)
     if info["splits"]["train"]["pairs"] == 0:
         nonempty = [k for k, v in info["splits"].items() if v["pairs"]]
@@ -129,7 +148,15 @@ def train_depth(data: str | os.PathLike[str], out: str | os.PathLike[str], *, in
         mc = model.cfg
         size = (mc.height, mc.width)
         train_ds = PairDataset(data, "train", size, max_pairs)
+        if len(train_ds) == 0:
+            raise DepthError(f"{data}: the train split holds no pairs to train on")
+        if not bool(valid_mask(torch.from_numpy(train_ds.depth)).any()):
+            raise DepthError(f"{data}: no train pair has a depth measurement (every pixel 0 or not finite), "
+                             "nothing to train on")
         val_ds = PairDataset(data, "val", size, max_pairs) if info["splits"]["val"]["pairs"] else None
+        if val_ds is not None:
+            # checked before training, not after the first epoch: the validation must give numbers
+            _check_evaluable(val_ds, data, mc.min_depth, mc.max_depth, "the val split")
         model = model.to(device)
         channels_last = cfg.channels_last and device.type == "cpu"
         if channels_last:
@@ -145,7 +172,7 @@ def train_depth(data: str | os.PathLike[str], out: str | os.PathLike[str], *, in
         bar = None
         if progress:
             from tqdm import tqdm
-            bar = tqdm(total=total, unit="step", desc="init" if init is None else "fine-tune")
+            bar = tqdm(total=total, unit="step", desc="init" if init is None else "fine-tune", disable=None)
         t0 = time.perf_counter()
         samples = 0
         for epoch in range(cfg.epochs):
@@ -178,7 +205,7 @@ def train_depth(data: str | os.PathLike[str], out: str | os.PathLike[str], *, in
         save_checkpoint(out, model, data=_data_provenance(data, info), train=train_d,
                         metrics={"train": {"loss": history["epoch_loss"][-1], "pairs": len(train_ds)},
                                  **({"val": metrics} if metrics else {})},
-                        history=history, init=init_prov, force=True)
+                        history=history, init=init_prov, force=True, inputs=inputs)
     png = None
     if plot:
         png = out.with_suffix(".loss.png")
@@ -217,8 +244,14 @@ def evaluate_depth(data: str | os.PathLike[str], ckpt: str | os.PathLike[str], *
         {split, pairs, scenes, checkpoint, data, metrics: {abs_rel, …, pixels}}.
 
     Raises:
-        DepthError: an empty split, a bad dataset or checkpoint.
+        DepthError: an empty split (or ``max_pairs`` < 1), a split without a valid ground-truth
+            pixel, a bad batch size or thread count, a bad dataset or checkpoint.
     """
+    check_max_pairs(max_pairs)
+    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+        raise DepthError(f"batch size must be at least 1, got {batch_size!r}")
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        raise DepthError(f"threads must be at least 1, got {threads!r}")
     info = read_info(data)
     if split not in info["splits"]:
         raise DepthError(f"unknown split {split!r}: valid splits are {', '.join(info['splits'])}")
@@ -230,11 +263,12 @@ def evaluate_depth(data: str | os.PathLike[str], ckpt: str | os.PathLike[str], *
         model, ck = load_checkpoint(ckpt)
         src = DepthSource(model, pick_device(device), str(ckpt), threads)
         ds = PairDataset(data, split, None, max_pairs)
+        _check_evaluable(ds, data, model.cfg.min_depth, model.cfg.max_depth, f"the {split} split")
         m = DepthMetrics(model.cfg.min_depth, model.cfg.max_depth)
         bar = None
         if progress:
             from tqdm import tqdm
-            bar = tqdm(total=len(ds), unit="pair", desc=f"eval {split}")
+            bar = tqdm(total=len(ds), unit="pair", desc=f"eval {split}", disable=None)
         for s in range(0, len(ds), batch_size):
             rgb = ds.rgb[s: s + batch_size].transpose(0, 2, 3, 1)
             pred = np.stack(src.predict_many(list(rgb)))
@@ -243,8 +277,11 @@ def evaluate_depth(data: str | os.PathLike[str], ckpt: str | os.PathLike[str], *
                 bar.update(len(rgb))
         if bar is not None:
             bar.close()
+    if m.pixels == 0:  # _check_evaluable saw the same pixels: never NaN metrics
+        raise DepthError(f"{data}: the {split} split has no valid ground-truth pixel to evaluate")
+    scenes = (ck.get("data") or {}).get("scenes")
     return {"split": split, "pairs": len(ds), "scenes": info["splits"][split]["scenes"], "checkpoint": str(ckpt),
-            "data": str(data), "trained_on": (ck.get("data") or {}).get("scenes", {}).get("train"),
+            "data": str(data), "trained_on": scenes.get("train") if isinstance(scenes, dict) else None,
             "metrics": m.result()}
 
 

@@ -15,7 +15,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3",
                    help="ROS 2 storage plugin (default sqlite3)")
     p.add_argument("--compress", action="store_true", help="lz4 chunks (ros1), zstd file (ros2)")
-    p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
+    p.add_argument("--force", action="store_true", help="replace OUT if it is a bag this project exported")
+    p.add_argument("--json", action="store_true", help="also print the messages per topic as one JSON object")
     p.set_defaults(func=cmd_export)
 
 
@@ -25,4 +26,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     counts = export_log(args.log, args.output, to=args.to, storage=args.storage,
                         force=args.force, compress=args.compress)
     print(f"{args.output}: {sum(counts.values())} messages on {len(counts)} topics ({args.to})")
+    if args.json:
+        import json
+        print(json.dumps({"output": str(args.output), "format": args.to, "messages": sum(counts.values()),
+                          "topics": counts}, sort_keys=True))
     return 0

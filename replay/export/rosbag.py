@@ -23,7 +23,7 @@ from rosbags.typesys.store import Typestore
 
 from replay.log import types as T
 from replay.log.errors import LogError
-from replay.log.output import atomic_output
+from replay.log.output import atomic_output, check_output
 from replay.log.reader import LogReader
 
 
@@ -75,7 +75,10 @@ def export_log(log: str | os.PathLike[str], out: str | os.PathLike[str], *,
     if to not in ("ros1", "ros2"):
         raise LogError(f"unknown bag format {to!r}: valid are ros1, ros2")
     counts: dict[str, int] = {}
-    with LogReader(log) as reader, atomic_output(out, force) as tmp:
+    kind = "ros1-bag" if to == "ros1" else "ros2-bag"
+    check_output(out, force, kind=kind, inputs=[log])  # refused before the log is read
+    with LogReader(log) as reader, atomic_output(out, force, kind=kind, inputs=[log],
+                                                 written_by="vslam-replay export") as tmp:
         topics = reader.topics
         try:
             if to == "ros2":

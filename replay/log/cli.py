@@ -4,14 +4,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
+from pathlib import Path
 from typing import Any
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the info and recover subcommands."""
     p = sub.add_parser("info", help="what a log holds: topics, counts, rates, metadata, completeness")
-    p.add_argument("log", metavar="LOG", help="an MCAP session log")
+    p.add_argument("log", metavar="LOG", help="an MCAP session log, or a folder of them (one line each)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--config", action="store_true", help="print the log's recorded configuration (TOML)")
+    p.add_argument("--attachment", metavar="NAME", help="write the attachment NAME (see the list) to -o FILE")
+    p.add_argument("-o", "--output", metavar="FILE", help="where --attachment goes (a new file)")
     p.add_argument("--no-verify", action="store_true",
                    help="trust a complete file's summary instead of checking every chunk")
     p.set_defaults(func=cmd_info)
@@ -22,6 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
     p.add_argument("--skip-corrupt", action="store_true",
                    help="leave out chunks that fail their CRC instead of stopping")
+    p.add_argument("--json", action="store_true", help="also print what was recovered as one JSON object")
     p.set_defaults(func=cmd_recover)
 
 
@@ -74,7 +81,76 @@ def _printable(v: str, width: int = 200) -> str:
     return v if len(v) <= width else v[: width - 1] + "…"
 
 
+def _info_folder(folder: str, args: argparse.Namespace) -> int:
+    from replay.log.files import find_logs, relative_names
+    logs = find_logs([folder])
+    rows = []
+    for p, name in zip(logs, relative_names(logs)):
+        try:
+            i = log_info(str(p), verify=not args.no_verify)
+        except Exception as err:  # noqa: BLE001  one bad log is a line, not the end
+            rows.append({"path": name, "error": str(err)})
+            continue
+        sess = i["metadata"].get("session", {})
+        rows.append({"path": name, "complete": i["complete"], "duration_s": round(i["duration_s"], 3),
+                     "messages": i["messages"], "scene": sess.get("scene"), "variant": sess.get("variant"),
+                     "seed": sess.get("seed"), "derived": "replay" in i["metadata"]})
+    if args.json:
+        print(json.dumps(rows, sort_keys=True))
+        return 0
+    for r in rows:
+        if "error" in r:
+            print(f"{_printable(r['path'])}  ERROR: {_printable(r['error'])}")
+            continue
+        state = "complete" if r["complete"] else "INCOMPLETE"
+        what = " ".join(str(x) for x in (r["scene"], r["variant"], f"seed {r['seed']}" if r["seed"] else None)
+                        if x) or "?"
+        print(f"{_printable(r['path'])}  {state}  {r['duration_s']:.1f} s  {r['messages']} messages  "
+              f"{_printable(what)}{'  (derived)' if r['derived'] else ''}")
+    return 0
+
+
+def _attachment(args: argparse.Namespace) -> int:
+    from replay.errors import VslamError
+    from replay.log.reader import LogReader
+    if not args.output:
+        raise VslamError("--attachment NAME needs -o FILE")
+    out = Path(args.output)
+    if out.exists() or out.is_symlink():
+        raise VslamError(f"{out} exists: give a new file")
+    if os.path.realpath(out) == os.path.realpath(args.log):
+        raise VslamError(f"{out} is the input {args.log}: give another output")
+    with LogReader(args.log, warn=False) as r:
+        att = r.attachments()
+        if args.attachment not in att:
+            raise VslamError(f"{args.log} has no attachment {args.attachment!r}: it has "
+                             f"{', '.join(sorted(att)) or 'none'}")
+        data = att[args.attachment].data
+    tmp = out.with_name(f".{out.name}.partial")
+    tmp.write_bytes(data)
+    os.replace(tmp, out)
+    print(f"{out}: {len(data)} bytes ({args.attachment})")
+    return 0
+
+
 def cmd_info(args: argparse.Namespace) -> int:
+    from replay.errors import VslamError
+    if Path(args.log).is_dir():
+        if args.config or args.attachment:
+            raise VslamError("--config and --attachment read one log, not a folder")
+        return _info_folder(args.log, args)
+    if args.attachment:
+        return _attachment(args)
+    if args.output:
+        raise VslamError("-o goes with --attachment NAME")
+    if args.config:
+        from replay.log.reader import LogReader
+        with LogReader(args.log, warn=False) as r:
+            meta = r.metadata()
+        if "config" not in meta:
+            raise VslamError(f"{args.log} holds no recorded configuration")
+        sys.stdout.write(meta["config"]["toml"])
+        return 0
     info = log_info(args.log, verify=not args.no_verify)
     if args.json:
         print(json.dumps(info, sort_keys=True))
@@ -108,4 +184,7 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
     report = recover(args.log, args.output, force=args.force, skip_corrupt=args.skip_corrupt)
     print(f"{args.output}: {report.describe()}")
+    if args.json:
+        import dataclasses
+        print(json.dumps(dict(dataclasses.asdict(report), output=str(args.output)), sort_keys=True))
     return 0

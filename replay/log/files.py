@@ -31,3 +31,41 @@ def find_logs(inputs: Sequence[str | os.PathLike[str]]) -> list[Path]:
     if not logs:
         raise LogError(f"no .mcap logs in {', '.join(map(str, inputs))}")
     return logs
+
+
+def relative_names(paths: Sequence[str | os.PathLike[str]]) -> list[str]:
+    """Each path relative to the deepest folder that holds them all, with ``/`` separators.
+
+    Distinct files get distinct names (``c1/s.mcap`` and ``c2/s.mcap``, not ``s.mcap`` twice),
+    and a name does not depend on the folder the command was started in.
+    """
+    real = [Path(os.path.abspath(p)) for p in paths]   # a link keeps its own name
+    if not real:
+        return []
+    root = Path(os.path.commonpath([str(p.parent) for p in real]))
+    return [p.relative_to(root).as_posix() for p in real]
+
+
+def distinct_logs(paths: Sequence[Path]) -> tuple[list[Path], list[tuple[Path, Path]]]:
+    """The logs with duplicate contents left out: (kept, [(left out, the earlier copy)]).
+
+    The same file named twice (a folder and a log in it), a hard link or a byte-identical
+    copy is one session, and counts once.
+    """
+    import hashlib
+
+    seen: dict[tuple[int, str], Path] = {}
+    kept: list[Path] = []
+    dropped: list[tuple[Path, Path]] = []
+    for p in paths:
+        h = hashlib.sha256()
+        with open(p, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+        key = (p.stat().st_size, h.hexdigest())
+        if key in seen:
+            dropped.append((p, seen[key]))
+        else:
+            seen[key] = p
+            kept.append(p)
+    return kept, dropped

@@ -12,7 +12,7 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 
 from replay.log import types as T
 from replay.log.errors import LogError
-from replay.log.output import atomic_output
+from replay.log.output import atomic_output, check_output
 from replay.log.reader import LogReader
 from replay.log.writer import LogWriter
 
@@ -78,12 +78,13 @@ def recover(path: str | os.PathLike[str], out: str | os.PathLike[str], *, force:
         LogError: unreadable input, an existing output without ``force``,
             or a corrupt chunk (unless ``skip_corrupt``).
     """
+    check_output(out, force, kind="log", inputs=[path])  # refused before the input is read
     with LogReader(path, warn=False) as reader:
         complete = reader.complete
         from replay.log.reader import ScanReport
         report = ScanReport()
         n, start, end = 0, None, 0
-        with atomic_output(out, force) as tmp, _writing(out):
+        with atomic_output(out, force, kind="log", inputs=[path]) as tmp, _writing(out):
             with LogWriter(tmp) as w:
                 schemas: dict[int, Schema] = {}
                 topics: dict[int, str] = {}

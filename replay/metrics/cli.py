@@ -17,6 +17,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--compare", action="store_true",
                    help="also a side-by-side table per scene (e.g. a recording and its SLAM re-runs)")
     p.add_argument("--no-maps", action="store_true", help="skip the per-session map images")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="also print the summary as one JSON object (last line)")
+    p.add_argument("--include-incomplete", action="store_true",
+                   help="count truncated and interrupted logs in the averages (they are always listed, flagged)")
     p.set_defaults(func=cmd_eval)
 
 
@@ -26,31 +30,54 @@ def _evaluate(path: str):
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    import sys
+
     from tqdm import tqdm
 
-    from replay.log.output import atomic_output
+    from replay.log.files import distinct_logs, find_logs, relative_names
+    from replay.log.output import atomic_output, check_output
     from replay.metrics.report import write_report
 
-    from replay.log.files import find_logs
-
-    logs = find_logs(args.logs)
     if args.jobs < 1:
         raise VslamError(f"-j must be at least 1, got {args.jobs}")
+    logs = find_logs(args.logs)
+    # the report may not be, or hold, a log or folder it reads: refused before anything is read
+    check_output(args.output, args.force, kind="report", inputs=list(args.logs) + logs)
+    logs, dropped = distinct_logs(logs)
+    for p, first in dropped:
+        print(f"vslam-replay eval: warning: {p} has the same contents as {first}: counted once", file=sys.stderr)
     if args.jobs == 1:
-        metrics = [_evaluate(str(p)) for p in tqdm(logs, desc="eval", unit="log", disable=None)]
+        metrics = [_evaluate(str(p)) for p in tqdm(logs, desc="eval", unit="log", disable=True if args.quiet else None)]
     else:
         from concurrent.futures import ProcessPoolExecutor
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
             metrics = list(tqdm(pool.map(_evaluate, map(str, logs)), total=len(logs), desc="eval", unit="log",
-                                disable=None))
+                                disable=True if args.quiet else None))
     try:
-        with atomic_output(args.output, args.force) as tmp:
+        with atomic_output(args.output, args.force, kind="report", inputs=list(args.logs) + logs,
+                           written_by="vslam-replay eval") as tmp:
             tmp.mkdir()
-            summary = write_report(metrics, tmp, compare=args.compare, map_images=not args.no_maps)
+            summary, warnings = write_report(metrics, tmp, compare=args.compare, map_images=not args.no_maps,
+                                             names=relative_names(logs), include_incomplete=args.include_incomplete)
     except OSError as err:  # a full disk
         raise VslamError(f"cannot write {args.output}: {err.strerror or err}") from err
+    for w in warnings:
+        print(f"vslam-replay eval: warning: {w}", file=sys.stderr)
     for key, e in summary.items():
-        print(f"{key}: {e['n_sessions']} sessions, losses {e['losses']:.1f}, finished {e['finished']:.2f} "
-              f"of {e['n_scenes']}, finish time {e['finish_time_s']:.0f} s")
+        print(f"{key}: {_plural(e['n_sessions'], 'session')}, losses {e['losses']:.1f}, finished "
+              f"{_count(e['finished'])} of {e['n_scenes']}, finish time {e['finish_time_s']:.0f} s")
     print(f"report: {args.output}/report.md (with sessions.parquet, summary.json, table.md, figures, maps)")
+    if args.json:
+        import json
+        print(json.dumps({"report": str(args.output), "sessions": len(metrics), "duplicates": len(dropped),
+                          "warnings": warnings, "summary": summary}, sort_keys=True))
     return 0
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
+def _count(x: float) -> str:
+    """A mean count over repeats: ``3``, or ``2.33`` where the repeats differ."""
+    return f"{x:.0f}" if float(x).is_integer() else f"{x:.2f}"

@@ -33,9 +33,11 @@ PAPER_TABLE = {"base": (14.2, 21.6, 213.0), "bump": (13.8, 21.75, 205.0),
                "expand": (10.0, 23.4, 165.0), "orient": (10.4, 23.2, 157.0)}
 
 
-def session_row(m: SessionMetrics) -> dict:
-    """One flat row of ``sessions.parquet``."""
-    row = {"path": os.path.basename(m.path), "scene": m.scene, "variant": m.variant, "label": m.label,
+def session_row(m: SessionMetrics, name: str | None = None) -> dict:
+    """One flat row of ``sessions.parquet``; ``name`` is the log's path as the report names it
+    (unique among the report's logs; the file name by default)."""
+    row = {"path": name or os.path.basename(m.path), "scene": m.scene, "variant": m.variant, "label": m.label,
+           "group": m.label, "incomplete": m.incomplete,
            "mode": m.mode,
            "seed": m.seed, "area_m2": m.area_m2, "size": m.size, "duration_s": round(m.duration_s, 6),
            "planned_s": m.planned_s if m.planned_s == m.planned_s else round(m.duration_s, 6),
@@ -45,9 +47,12 @@ def session_row(m: SessionMetrics) -> dict:
            "reachable_left": m.reachable_left, "walled_off_reachable": m.walled_off_reachable}
     for k in TIME_SHARES:
         row[f"time_{k}"] = None if m.time_shares is None else m.time_shares[k]
-    for cp, (a, r) in m.checkpoints().items():
-        row[f"coverage_abs_{cp}"] = round(a, 6)
-        row[f"coverage_rel_{cp}"] = round(r, 6)
+    # a checkpoint after the session was cut (by its length, Ctrl-C, a torn file) is left empty:
+    # only a session that ended done carries its final coverage forward
+    for cp, ar in m.checkpoints().items():
+        row[f"coverage_abs_{cp}"] = None if ar is None else round(ar[0], 6)
+        row[f"coverage_rel_{cp}"] = None if ar is None else round(ar[1], 6)
+    row["coverage_rel_end"] = round(m.coverage_rel[-1], 6) if m.coverage_rel else 0.0
     if m.final_map is not None and m.ground_truth is not None and m.T_world_map is not None:
         ag = agreement(resample_to(m.final_map, m.T_world_map, m.ground_truth), m.ground_truth)
         row["coverage_aligned"] = round(ag["coverage_aligned"], 6)
@@ -62,14 +67,19 @@ def _variant_key(v: str) -> tuple[int, str]:
     return (VARIANT_ORDER.index(v) if v in VARIANT_ORDER else len(VARIANT_ORDER), v)
 
 
+def _group_key(r: dict) -> str:
+    g = r.get("group", r["label"])
+    return g if r["mode"] == "rgbd" else f"{g}/{r['mode']}"
+
+
 def summarize(rows: list[dict]) -> dict:
-    """Per-variant (and mode) aggregates with the keys of ``summary.json``."""
+    """Per-experiment aggregates with the keys of ``summary.json``: one entry per group (label,
+    and the configuration keys it differs in: :func:`name_groups`) and mode."""
     groups: dict[str, list[dict]] = defaultdict(list)
     for r in rows:
-        key = r["label"] if r["mode"] == "rgbd" else f"{r['label']}/{r['mode']}"
-        groups[key].append(r)
+        groups[_group_key(r)].append(r)
     out = {}
-    for key in sorted(groups, key=lambda k: _variant_key(k.split(" ")[0].split("/")[0]) + (k,)):
+    for key in sorted(groups, key=lambda k: _variant_key(groups[k][0]["variant"]) + (k,)):
         g = groups[key]
         by_seed: dict[int, list[dict]] = defaultdict(list)
         for r in g:
@@ -78,6 +88,8 @@ def summarize(rows: list[dict]) -> dict:
         # an unfinished session did not finish within the length it was given
         finish = [r["finish_time_s"] if r["finished"] else r.get("planned_s", r["duration_s"]) for r in g]
         entry = {
+            "variant": g[0]["variant"], "label": g[0]["label"], "group": g[0].get("group", g[0]["label"]),
+            "mode": g[0]["mode"],
             "n_sessions": len(g), "n_scenes": len({r["scene"] for r in g}), "n_repeats": len(runs),
             "losses": float(np.mean([sum(r["losses"] for r in run) for run in runs])),
             "finished": float(np.mean([sum(bool(r["finished"]) for r in run) for run in runs])),
@@ -120,8 +132,9 @@ def effects(rows: list[dict], n_boot: int = 1000, seed: int = 0) -> list[dict]:
     for r in rows:
         if r["label"].split(" ")[0] != r["variant"] or "[replay" in r["label"]:
             continue
-        groups[(r["mode"], r.get("localisation", "slam"))][r["variant"]][r["scene"]].append(r)
-    for (mode, loc), by_var in sorted(groups.items()):
+        named = r.get("group", r["label"])[len(r["label"]):].strip()
+        groups[(r["mode"], r.get("localisation", "slam"), named)][r["variant"]][r["scene"]].append(r)
+    for (mode, loc, named), by_var in sorted(groups.items()):
         present = [v for v in VARIANT_ORDER if v in by_var]
         for a, b in zip(present, present[1:]):
             scenes = sorted(set(by_var[a]) & set(by_var[b]))
@@ -145,6 +158,8 @@ def effects(rows: list[dict], n_boot: int = 1000, seed: int = 0) -> list[dict]:
                 for k, v in diff(sa, sb).items():
                     boots[k].append(v)
             entry = {"from": a, "to": b, "mode": mode, "localisation": loc, "n_scenes": n}
+            if named:
+                entry["config"] = named
             for k in EFFECT_METRICS:
                 vals = np.asarray([v for v in boots[k] if v == v])
                 lo, hi = (np.percentile(vals, [2.5, 97.5]) if vals.size else (math.nan, math.nan))
@@ -173,6 +188,10 @@ def effects_markdown(eff: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
 def _mean(values: Iterable) -> float | None:
     v = [x for x in values if x is not None]
     return round(float(np.mean(v)), 6) if v else None
@@ -183,10 +202,11 @@ def table_markdown(summary: dict, with_paper: bool = True) -> str:
     lines = ["| Variant | Tracking losses | Finished scenes | Avg. finish time (s) | Sessions |",
              "|---|---:|---:|---:|---:|"]
     for key, e in summary.items():
-        base, _, mode = key.partition("/") if "[" not in key else (key, "", "")
-        v, _, extra = base.partition(" ")
-        name = PAPER_NAMES.get(v, v) + (f" {extra}" if extra else "") + (f" ({mode})" if mode else "")
-        lines.append(f"| {name} | {e['losses']:.1f} | {e['finished']:.2f} of {e['n_scenes']} | "
+        v = e["variant"]
+        extra = e["group"][len(v):] if e["group"].startswith(v) else f" {e['group']}"
+        name = PAPER_NAMES.get(v, v) + extra + (f" ({e['mode']})" if e["mode"] != "rgbd" else "")
+        fin = f"{e['finished']:.0f}" if float(e["finished"]).is_integer() else f"{e['finished']:.2f}"
+        lines.append(f"| {name} | {e['losses']:.1f} | {fin} of {e['n_scenes']} | "
                      f"{e['finish_time_s']:.0f} | {e['n_sessions']} |")
     if with_paper:
         lines += ["", "The paper (31 scenes × 5 repeats, RGB-D, 240 s):", "",
@@ -199,34 +219,43 @@ def table_markdown(summary: dict, with_paper: bool = True) -> str:
 def compare_markdown(rows: list[dict]) -> str:
     """Side by side per scene and seed: each label's final relative coverage, map IoU and losses
     (e.g. a recording against its SLAM re-runs with other parameters)."""
-    labels = sorted({r["label"] for r in rows}, key=lambda k: (_variant_key(k.split(" ")[0]), k))
-    by_key: dict[tuple, dict[str, dict]] = defaultdict(dict)
+    rows = [dict(r, group=r.get("group", r["label"])) for r in rows]
+    variant_of = {r["group"]: r["variant"] for r in rows}
+    labels = sorted(variant_of, key=lambda k: (_variant_key(variant_of[k]), k))
+    by_key: dict[tuple, dict[str, list[dict]]] = defaultdict(lambda: defaultdict(list))
     for r in rows:
-        by_key[(r["scene"], r["seed"], r["mode"])][r["label"]] = r
-    last = CHECKPOINTS_S[-1]
-    head = "| scene | seed | " + " | ".join(f"{lab}: C_rel {last} s / IoU / losses" for lab in labels) + " |"
+        by_key[(r["scene"], r["seed"], r["mode"])][r["group"]].append(r)
+    head = "| scene | seed | " + " | ".join(f"{lab}: C_rel end / IoU / losses" for lab in labels) + " |"
     lines = [head, "|---|---:|" + "---:|" * len(labels)]
     for (scene, seed, _), cells in sorted(by_key.items()):
-        vals = []
-        for lab in labels:
-            r = cells.get(lab)
-            if r is None:
-                vals.append("–")
-            else:
+        # two sessions of one label, scene and seed (copies recorded at different revisions,
+        # say) get a line each, never one in place of the other
+        for i in range(max(len(v) for v in cells.values())):
+            vals = []
+            for lab in labels:
+                group = cells.get(lab, [])
+                if i >= len(group):
+                    vals.append("–")
+                    continue
+                r = group[i]
                 iou = "–" if r["map_iou"] is None else f"{r['map_iou']:.3f}"
-                vals.append(f"{100 * r[f'coverage_rel_{last}']:.1f} % / {iou} / {r['losses']}")
-        lines.append(f"| {scene} | {seed} | " + " | ".join(vals) + " |")
+                flag = f" ({r['path']})" if len(group) > 1 else ""
+                vals.append(f"{100 * r['coverage_rel_end']:.1f} % / {iou} / {r['losses']}{flag}")
+            lines.append(f"| {scene} | {seed} | " + " | ".join(vals) + " |")
     return "\n".join(lines) + "\n"
 
 
 def report_markdown(summary: dict, rows: list[dict], figures: list[str], maps: list[str],
-                    compare: bool) -> str:
+                    compare: bool, warnings: list[str] = ()) -> str:
     """``report.md``: the table, the figures, every session, and what the numbers mean."""
     n = len(rows)
     scenes = len({r["scene"] for r in rows})
     durations = sorted({r["duration_s"] for r in rows})
     lines = ["# Exploration report", "",
-             f"{n} sessions over {scenes} scenes; session lengths {durations[0]:.0f}–{durations[-1]:.0f} s.", "",
+             f"{_plural(n, 'session')} over {_plural(scenes, 'scene')}; session lengths "
+             f"{durations[0]:.0f}–{durations[-1]:.0f} s.", ""]
+    lines += [f"**Note:** {w}." for w in warnings] + ([""] if warnings else [])
+    lines += [
              "## Table 1", "", table_markdown(summary), "",
              "Losses: tracking-loss events of one run over the whole scene set, averaged over repeats. "
              "Finished: scenes reaching 95 % relative coverage, averaged over repeats. Finish time: mean "
@@ -254,8 +283,9 @@ def report_markdown(summary: dict, rows: list[dict], figures: list[str], maps: l
         fin = "–" if r["finish_time_s"] is None else f"{r['finish_time_s']:.0f}"
         iou = "–" if r["map_iou"] is None else f"{r['map_iou']:.3f}"
         bumps = "–" if r.get("bumps") is None else str(r["bumps"])
-        lines.append(f"| {r['path']} | {r['scene']} | {r['area_m2']:.0f} | {r['label']} | {r['seed']} | "
-                     f"{100 * r[f'coverage_rel_{last}']:.1f} % | {fin} | {r['losses']} | {r['path_length_m']:.1f} | "
+        flag = f" **{r['incomplete']}**" if r.get("incomplete") else ""
+        lines.append(f"| {r['path']}{flag} | {r['scene']} | {r['area_m2']:.0f} | {r['group']} | {r['seed']} | "
+                     f"{100 * r['coverage_rel_end']:.1f} % | {fin} | {r['losses']} | {r['path_length_m']:.1f} | "
                      f"{bumps} | {iou} |")
     if maps:
         lines += ["", "## Maps (SLAM map aligned by the start pose, beside the ground truth)", ""]
@@ -263,20 +293,92 @@ def report_markdown(summary: dict, rows: list[dict], figures: list[str], maps: l
     return "\n".join(lines) + "\n"
 
 
+# keys that change a log's bytes but not what ran; the variant, mode and localisation are in the label
+NOT_EXPERIMENT = ("recorder.variant", "recorder.mode", "recorder.localisation", "recorder.compression",
+                  "recorder.chunk_seconds")
+
+
+def _show(v) -> str:
+    if isinstance(v, str):
+        return v
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return "–" if v is None else repr(v)
+
+
+def name_groups(metrics: list[SessionMetrics]) -> tuple[list[str], list[str]]:
+    """Name each session's experiment: its label, and, where sessions differ in other
+    configuration keys, those keys' values (``orient {planner.algorithm=a_star}``).
+
+    Two sessions are one experiment when their whole recorded configuration is the same, less
+    the seed and the replay provenance (which are not configuration).  A key is named when two
+    sessions of one label differ in it, or when two sessions differ in it and it is not set by
+    the variant preset (``explore.*``) or, for derived logs, by the replay (``slam.*``, named in
+    the label).
+
+    Returns:
+        (one name per session, warning lines).
+    """
+    keys = sorted({k for m in metrics for k in m.config} - set(NOT_EXPERIMENT))
+    named = []
+    for k in keys:
+        by_label: dict[str, set] = defaultdict(set)
+        everywhere: set = set()
+        for m in metrics:
+            v = json.dumps(m.config.get(k), sort_keys=True)
+            by_label[m.label].add(v)
+            if not k.startswith("explore.") and not (k.startswith("slam.") and "[replay" in m.label):
+                everywhere.add(v)
+        if any(len(v) > 1 for v in by_label.values()) or len(everywhere) > 1:
+            named.append(k)
+    names = [m.label + (" {" + ", ".join(f"{k}={_show(m.config.get(k))}" for k in named) + "}" if named else "")
+             for m in metrics]
+    warn = []
+    if named:
+        warn.append(f"sessions differ in {', '.join(named)}: {len(set(names))} experiments, reported "
+                    "as separate rows named by those keys")
+    return names, warn
+
+
 def write_report(metrics: list[SessionMetrics], out_dir: Path, *, compare: bool = False,
-                 map_images: bool = True) -> dict:
-    """Write sessions.parquet, summary.json, table.md, coverage figures, map images and report.md."""
+                 map_images: bool = True, names: list[str] | None = None,
+                 include_incomplete: bool = False) -> tuple[dict, list[str]]:
+    """Write sessions.parquet, summary.json, table.md, coverage figures, map images and report.md.
+
+    Args:
+        names: each log's name in the report (unique; relative to the folder that holds them
+            all); the file names by default.
+        include_incomplete: average truncated and interrupted logs too (they are always listed,
+            flagged, in sessions.parquet and report.md).
+
+    Returns:
+        (summary, warning lines).
+    """
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     from replay.metrics.plots import plot_coverage, plot_coverage_gains, plot_maps
 
-    pairs = sorted(((session_row(m), m) for m in metrics),
-                   key=lambda p: (p[0]["scene"], p[0]["label"], p[0]["mode"], p[0]["seed"], p[0]["path"]))
+    groups, warnings = name_groups(metrics)
+    names = names or [os.path.basename(m.path) for m in metrics]
+    unsorted = []
+    for m, name, group in zip(metrics, names, groups):
+        row = session_row(m, name)
+        row["group"] = group
+        unsorted.append((row, m))
+    pairs = sorted(unsorted, key=lambda p: (p[0]["scene"], p[0]["group"], p[0]["mode"], p[0]["seed"], p[0]["path"]))
     rows = [p[0] for p in pairs]
     pq.write_table(pa.Table.from_pylist(rows), out_dir / "sessions.parquet")
-    summary = summarize(rows)
-    eff = effects(rows)
+    left_out = [r for r in rows if r["incomplete"]]
+    used = rows if include_incomplete else [r for r in rows if not r["incomplete"]]
+    if left_out:
+        warnings.append(f"{len(left_out)} incomplete log{'s' if len(left_out) != 1 else ''} ("
+                        + ", ".join(f"{r['path']}: {r['incomplete']}" for r in left_out[:5])
+                        + (", …" if len(left_out) > 5 else "") + ")"
+                        + (": included in the averages (--include-incomplete)" if include_incomplete
+                           else ": listed, left out of the averages (--include-incomplete counts them)"))
+    summary = summarize(used)
+    eff = effects(used)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n")
     (out_dir / "effects.json").write_text(json.dumps(eff, indent=1, sort_keys=True) + "\n")
     (out_dir / "table.md").write_text(table_markdown(summary) + ("\n" + effects_markdown(eff) if eff else ""))
@@ -298,11 +400,13 @@ def write_report(metrics: list[SessionMetrics], out_dir: Path, *, compare: bool 
         for row, m in pairs:
             if m.final_map is None or m.ground_truth is None or m.T_world_map is None:
                 continue
-            name = f"maps/{Path(row['path']).stem}.png"
+            name = f"maps/{Path(row['path']).with_suffix('.png').as_posix()}"
+            (out_dir / name).parent.mkdir(parents=True, exist_ok=True)
             plot_maps(m.final_map, m.ground_truth, m.T_world_map, out_dir / name, trajectory=m.trajectory,
+                      slam_path=m.slam_trajectory,
                       title=f"{row['scene']} ({row['area_m2']:.0f} m²), {row['label']}, seed {row['seed']}")
             maps.append(name)
     if compare:
         (out_dir / "compare.md").write_text(compare_markdown(rows))
-    (out_dir / "report.md").write_text(report_markdown(summary, rows, figures, maps, compare))
-    return summary
+    (out_dir / "report.md").write_text(report_markdown(summary, rows, figures, maps, compare, warnings))
+    return summary, warnings

@@ -44,10 +44,20 @@ class SessionMetrics:
     # robot could reach (replay.metrics.frontiers), not blacklisted / blacklisted as walled off
     reachable_left: int | None = None
     walled_off_reachable: int | None = None
+    # how the log ended: complete (it has its summary: not torn), interrupted
+    # (Ctrl-C), done (exploration reported done) and the simulated time it covers
+    complete: bool = True
+    interrupted: bool = False
+    done: bool = False
+    ended_s: float = math.nan
+    # the whole recorded configuration, flattened (``section.key`` → value): what makes two
+    # sessions the same experiment (replay.metrics.report.name_groups)
+    config: dict = field(default_factory=dict)
     final_map: OccupancyGrid | None = None
     ground_truth: OccupancyGrid | None = None
     T_world_map: np.ndarray | None = None
     trajectory: np.ndarray | None = None
+    slam_trajectory: np.ndarray | None = None   # /slam/odom positions, map frame (the maps' path)
 
     @property
     def finish_time_s(self) -> float | None:
@@ -61,9 +71,26 @@ class SessionMetrics:
     def finished(self) -> bool:
         return self.finish_time_s is not None
 
-    def coverage_at(self, t_s: float) -> tuple[float, float]:
+    @property
+    def incomplete(self) -> str | None:
+        """Why this log is not a whole session (``truncated``, ``interrupted``), or None."""
+        if not self.complete:
+            return "truncated"
+        if self.interrupted:
+            return "interrupted"
+        return None
+
+    def covers(self, t_s: float) -> bool:
+        """Whether the session says anything about time ``t_s``: it ran that long, or it ended
+        earlier because exploration was done (then its final map stands for the rest)."""
+        return self.done or not (t_s > self.ended_s + 1e-6)
+
+    def coverage_at(self, t_s: float) -> tuple[float, float] | None:
         """(C_abs m², C_rel) of the last map published at or before ``t_s``; the final map's
-        after the session ended."""
+        after a session that ended done; None after a session cut earlier (by its length, an
+        interruption or a torn file), which says nothing about that time."""
+        if not self.covers(t_s):
+            return None
         a = r = 0.0
         for t, ca, cr in zip(self.times_s, self.coverage_abs_m2, self.coverage_rel):
             if t > t_s + 1e-9:
@@ -71,7 +98,7 @@ class SessionMetrics:
             a, r = ca, cr
         return a, r
 
-    def checkpoints(self) -> dict[int, tuple[float, float]]:
+    def checkpoints(self) -> dict[int, tuple[float, float] | None]:
         return {cp: self.coverage_at(cp) for cp in CHECKPOINTS_S}
 
 
@@ -94,6 +121,8 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
         gt_known = gt.known_area_m2()
         variant = sess.get("variant", "?")
         loc = sess.get("localisation", "slam")
+        # how the session ended; a derived log carries its source's (slam.replay: source_result)
+        result = meta.get("result") or meta.get("source_result") or {}
         label = variant
         if "replay" in meta:  # a derived log: name what was changed
             changes = json.loads(meta["replay"].get("overrides", "[]"))
@@ -112,9 +141,17 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
                            size="small" if area < 60 else "large", duration_s=log.duration_s,
                            planned_s=float(sess.get("duration_s", "nan")),
                            gt_known_m2=gt_known, ground_truth=gt if keep_maps else None, T_world_map=T,
-                           localisation=loc, end_reason=meta.get("result", {}).get("end_reason"))
+                           localisation=loc, end_reason=result.get("end_reason"))
+        m.complete = bool(log.complete)
+        m.interrupted = result.get("interrupted") == "true"
+        m.done = result.get("done") == "true"
+        m.ended_s = float(result["duration_s"]) if "duration_s" in result else log.duration_s
+        m.config = _flat_config(meta.get("config", {}).get("toml"))
+        if "replay" in meta:  # the depth a replay consumed is part of what ran
+            m.config["replay.depth"] = meta["replay"].get("depth", "sensor")
         last_map = None
         traj = []
+        slam_traj = []
         times, cmds = [], {}
         has_cmd = "/cmd_vel" in log.topics
         modes: list[tuple[int, str]] = []
@@ -138,9 +175,12 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
                 modes.append((msg.log_time_ns, str(msg.value.data)))
             elif msg.topic == "/slam/odom":
                 last_pose = msg.value.matrix
+                slam_traj.append(last_pose[:2, 3])
             else:
                 traj.append(msg.value.matrix[:2, 3])
                 times.append(msg.log_time_ns)
+        if slam_traj and keep_maps:
+            m.slam_trajectory = np.asarray(slam_traj)
         if traj:
             arr = np.asarray(traj)
             m.path_length_m = float(np.sum(np.linalg.norm(np.diff(arr, axis=0), axis=1)))
@@ -152,12 +192,32 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
                 if modes:
                     m.time_shares = time_shares(t_arr, arr, fwd, np.array([turning.get(t, False) for t in times]),
                                                 modes)
-        result = meta.get("result", {})
-        if result.get("done") == "true" and last_map is not None and last_pose is not None:
+        if m.done and last_map is not None and last_pose is not None:
             _check_done(m, meta, last_map, (float(last_pose[0, 3]), float(last_pose[1, 3])))
         if keep_maps:
             m.final_map = last_map
         return m
+
+
+def _flat_config(text: str | None) -> dict:
+    """A recorded configuration TOML as ``{"section.key": value}`` ({} where there is none)."""
+    import tomllib
+    if not text:
+        return {}
+    try:
+        tree = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return {}
+    flat: dict = {}
+
+    def walk(d: dict, prefix: str) -> None:
+        for k, v in d.items():
+            if isinstance(v, dict):
+                walk(v, f"{prefix}{k}.")
+            else:
+                flat[prefix + k] = v
+    walk(tree, "")
+    return flat
 
 
 def _check_done(m: SessionMetrics, meta: dict, grid: OccupancyGrid, robot: tuple[float, float]) -> None:

@@ -26,6 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "the logged true pose (oracle ablation, needs /ground_truth/pose)")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
     p.add_argument("-j", "--jobs", type=int, default=1, help="replay this many logs in parallel")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="also print one JSON list, a result per log (last line)")
     p.set_defaults(func=cmd_slam)
 
 
@@ -38,11 +40,11 @@ def _depth(spec: str):
     raise VslamError(f"--depth must be 'recorded', 'sensor' or 'net:CKPT', got {spec!r}")
 
 
-def _job(item: tuple[str, str | None, list[str], str, bool, bool, bool]):
+def _job(item: tuple):
     from replay.log.output import atomic_output
     from replay.slam.replay import replay_slam
 
-    src, out, overrides, depth_spec, check, force, progress, loc = item
+    src, out, overrides, depth_spec, check, force, progress, loc, inputs = item
     depth_source, label = _depth(depth_spec)
     localisation = None if loc == "recorded" else loc
     if out is None:
@@ -50,7 +52,7 @@ def _job(item: tuple[str, str | None, list[str], str, bool, bool, bool]):
                            check=check, progress=progress, sensor_depth=depth_spec == "sensor",
                            localisation=localisation)
     try:
-        with atomic_output(out, force) as tmp:
+        with atomic_output(out, force, kind="derived-log", inputs=inputs) as tmp:
             res = replay_slam(src, tmp, overrides=overrides, depth_source=depth_source, depth_label=label,
                               check=check, progress=progress, sensor_depth=depth_spec == "sensor",
                            localisation=localisation)
@@ -70,6 +72,10 @@ def cmd_slam(args: argparse.Namespace) -> int:
     for src in args.logs:
         if not Path(src).is_file():
             raise VslamError(f"{src}: no such log file")
+    from replay.log.files import relative_names
+    from replay.log.output import check_output, input_overlap
+
+    inputs = list(args.logs) + ([args.depth[4:]] if args.depth.startswith("net:") else [])
     outs: list[str | None]
     if args.output is None:
         if not args.check:
@@ -79,10 +85,22 @@ def cmd_slam(args: argparse.Namespace) -> int:
         outs = [args.output]
     else:
         folder = Path(args.output)
-        folder.mkdir(parents=True, exist_ok=True)
-        outs = [str(folder / (Path(s).stem + ".slam.mcap")) for s in args.logs]
-    items = [(s, o, list(args.set), args.depth, args.check, args.force, len(args.logs) == 1, args.localisation)
-             for s, o in zip(args.logs, outs)]
+        if folder.exists() and not folder.is_dir():
+            raise VslamError(f"{folder} is a file: with several logs, -o names a folder")
+        why = input_overlap(folder, inputs)
+        if why:
+            raise VslamError(why)
+        # named after each log's path below the folder that holds them all, so that two
+        # s.mcap in different folders do not collide
+        outs = [str(folder / Path(rel).with_suffix(".slam.mcap")) for rel in relative_names(args.logs)]
+        if len(set(outs)) < len(outs):
+            raise VslamError("a log is named twice: give each log once")
+    for o in outs:  # every output checked before any log is read
+        if o is not None:
+            Path(o).parent.mkdir(parents=True, exist_ok=True)
+            check_output(o, args.force, kind="derived-log", inputs=inputs)
+    items = [(s, o, list(args.set), args.depth, args.check, args.force, len(args.logs) == 1 and not args.quiet,
+              args.localisation, inputs) for s, o in zip(args.logs, outs)]
     if args.jobs == 1 or len(items) == 1:
         results = [_job(it) for it in items]
     else:
@@ -102,6 +120,13 @@ def cmd_slam(args: argparse.Namespace) -> int:
         if r.output:
             line += f" → {r.output}"
         print(line)
+    if args.json:
+        import json
+        print(json.dumps([{"source": r.source, "output": r.output, "frames": r.frames, "keyframes": r.keyframes,
+                           "loop_closures": r.loop_closures, "losses": r.losses,
+                           "check": None if not args.check else (r.divergence is None),
+                           "divergence": None if r.divergence is None else str(r.divergence)}
+                          for r in results], sort_keys=True))
     if failed:
         r = failed[0]
         raise VslamError(f"fidelity check failed for {len(failed)} of {len(results)} logs; {r.source}: "

@@ -221,6 +221,8 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
             for name in COPIED_METADATA:
                 if name in meta:
                     writer.add_metadata(name, meta[name])
+            if "result" in meta:  # how the recorded session ended (its coverage is not this log's)
+                writer.add_metadata("source_result", meta["result"])
             new_tree = dict(tree)
             new_tree["slam"] = to_dict(slam_cfg)
             new_tree["recorder"] = dict(tree.get("recorder", {}), localisation=loc)

@@ -77,8 +77,9 @@ def test_a_device_or_fifo_output_is_refused_and_left_alone(command, node, refere
 
 @pytest.mark.slow
 def test_a_session_writing_to_dev_full_ends_with_one_line() -> None:
+    # recorded beside the output and moved into place: a device is refused before anything runs
     o = run_cli(RECORD, ["session", "--scene", "bench31/03", "--duration", "3", "-o", "/dev/full", "--force", "-q"])
-    assert_user_error(o, "No space left on device")
+    assert_user_error(o, "not a regular file")
     assert stat.S_ISCHR(Path("/dev/full").stat().st_mode)
 
 
@@ -90,6 +91,8 @@ def test_a_session_on_a_tiny_filesystem_leaves_a_readable_recoverable_log(tmp_pa
         out = mnt / "x.mcap"
         o = run_cli(RECORD, ["session", "--scene", "bench31/03", "--duration", "20", "-o", str(out), "-q"])
         assert_user_error(o, "No space left on device")
+        from recorder.session import partial_path
+        out = partial_path(out)      # the unfinished recording, beside the output
         i = run_cli(REPLAY, ["info", str(out), "--json"])
         assert i.rc == 0 and any("no summary" in w for w in i.warnings), i.err
         info = json.loads(i.out.strip().splitlines()[-1])

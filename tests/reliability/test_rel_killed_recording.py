@@ -21,6 +21,7 @@ from pathlib import Path
 import pytest
 
 from rel_helpers import RECORD, REPLAY, run_cli
+from recorder.session import partial_path
 from replay.log import LogReader
 from replay.log.recover import recover
 
@@ -45,10 +46,10 @@ def _record_watching(duration: float, out: Path, kill_after: float | None = None
     size = 0
     while proc.poll() is None:
         now = time.perf_counter()
-        try:
-            s = out.stat().st_size
+        try:  # the recording grows beside its output, and is moved into place when complete
+            s = partial_path(out).stat().st_size
         except FileNotFoundError:
-            s = 0
+            s = out.stat().st_size if out.exists() else 0
         if s != size:
             size = s
             growth.append((now, s))
@@ -79,8 +80,8 @@ def _reference(tmp: Path, duration: float):
 
 
 def _kill_once(tmp: Path, i: int, duration: float, kill_after: float, ref_msgs, factor: float) -> dict:
-    log = tmp / f"killed-{i}.mcap"
-    rc, growth, killed = _record_watching(duration, log, kill_after)
+    rc, growth, killed = _record_watching(duration, tmp / f"killed-{i}.mcap", kill_after)
+    log = partial_path(tmp / f"killed-{i}.mcap")   # what the killed session had recorded
     assert killed is not None and rc == -signal.SIGKILL, "the session ended before the kill"
     # readable as it is, by the reader and by `vslam-replay info`
     o = run_cli(REPLAY, ["info", str(log), "--json"])

@@ -261,3 +261,61 @@ def test_smaller_command_line_mistakes_are_one_line_and_write_nothing(tmp_path, 
     assert sorted(p.name for p in only_map.iterdir() if not p.name.startswith(".")) == ["map.png", "scene.json"]
     assert record(["scenes", "show", "bench31/03", "-o", str(only_map), "--frames", "1", "--force"]) == 0
     assert sorted(p.name for p in only_map.glob("frame_*")) == ["frame_00_start.png"]
+
+
+def _options(parser, path):
+    import argparse
+    for a in parser._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for name, sub in a.choices.items():
+                yield from _options(sub, path + [name])
+        elif not isinstance(a, (argparse._HelpAction, argparse._VersionAction)):
+            yield " ".join(path), a
+
+
+def test_every_option_of_both_tools_explains_itself_and_shows_its_default():
+    from recorder.cli import build_parser as record_parser
+    from replay.cli import build_parser as replay_parser
+    missing, no_default = [], []
+    for tool, build in (("vslam-record", record_parser), ("vslam-replay", replay_parser)):
+        for where, a in _options(build(), [tool]):
+            if not a.help:
+                missing.append(f"{where} {a.option_strings or a.dest}")
+            elif a.option_strings and not a.required and a.default is not None:
+                # the formatter appends "(default: ...)" unless the help states it
+                from replay.errors import HelpFormatter
+                shown = HelpFormatter("x")._get_help_string(a)
+                if "%(default)" not in shown and "(default" not in shown:
+                    no_default.append(f"{where} {a.option_strings}")
+    assert missing == [] and no_default == []
+
+
+def test_usage_errors_are_one_line_and_version_is_printed(capsys):
+    assert replay(["slam"]) == 2
+    _one_error(capsys, "LOG")
+    assert record(["session"]) == 2
+    _one_error(capsys, "--scene")
+    for main in (record, replay):
+        with pytest.raises(SystemExit) as e:
+            main(["--version"])
+        assert e.value.code == 0
+        assert capsys.readouterr().out.strip().endswith("0.1.0")
+
+
+def test_json_is_one_object_on_the_last_line_of_every_command_that_offers_it(recorded_log, dataset, tmp_path,
+                                                                             capsys):
+    def last_json(rc):
+        assert rc == 0
+        return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last_json(replay(["recover", str(recorded_log), "-o", str(tmp_path / "r.mcap"), "--json"]))["messages"] > 0
+    assert last_json(replay(["export", str(recorded_log), "--to", "ros1", "-o", str(tmp_path / "b.bag"),
+                             "--json"]))["format"] == "ros1"
+    assert last_json(replay(["eval", str(recorded_log), "-o", str(tmp_path / "rep"), "--no-maps", "-q",
+                             "--json"]))["sessions"] == 1
+    s = last_json(record(["session", "--scene", "bench31/03", "--duration", "1", "-q", "--json", "-o",
+                          str(tmp_path / "s.mcap")]))
+    assert s["end_reason"] == "duration" and s["log"] == str(tmp_path / "s.mcap")
+    sl = last_json(replay(["slam", str(tmp_path / "s.mcap"), "--check", "-q", "--json"]))
+    assert sl[0]["check"] is True and sl[0]["frames"] == 10
+    ds = last_json(replay(["dataset", str(tmp_path / "s.mcap"), "-o", str(tmp_path / "ds"), "-q", "--json"]))
+    assert ds["pairs"] == 10

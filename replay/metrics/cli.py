@@ -64,8 +64,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
     for w in warnings:
         print(f"vslam-replay eval: warning: {w}", file=sys.stderr)
     for key, e in summary.items():
+        # the mean finish time counts an unfinished session with its length: not a time when none finished
+        fin = (f"mean finish time {e['finish_time_s']:.0f} s (unfinished sessions count with their length)"
+               if e["finished"] > 0 else "none reached 95 %")
         print(f"{key}: {_plural(e['n_sessions'], 'session')}, losses {e['losses']:.1f}, finished "
-              f"{_count(e['finished'])} of {e['n_scenes']}, finish time {e['finish_time_s']:.0f} s")
+              f"{_count(e['finished'])} of {_plural(e['n_scenes'], 'scene')}, {fin}")
     print(f"report: {args.output}/report.md (with sessions.parquet, summary.json, table.md, figures, maps)")
     if args.json:
         import json

@@ -1,0 +1,202 @@
+"""Benchmark SLAM where it breaks: closed-loop sessions in the 13 large bench31 flats, replayed.
+
+Logs: one 240 s ``orient`` session per large flat (bench31 members over 60 m²), recorded once
+with a fixed configuration, :data:`RECORDING`, and cached in ``datasets/slam_large/`` (ignored
+by git; a missing or torn log is recorded again).  They are recorded with oracle localisation:
+the robot drives on its true pose, so the trajectory explores the whole flat and does not
+depend on the SLAM under test (which only the replay runs), and the map those poses build from
+the logged depth is the area the trajectory saw.
+
+Each log is replayed open loop with ``vslam-replay slam --localisation slam``: the images the
+recorded run saw, every estimate new.  Per flat it prints ATE RMSE (aligned by the known start
+pose, replay.metrics.trajectory), the largest heading error, map IoU against the ground truth
+over the area the true trajectory saw (so it measures whether the map is right, not how much
+was explored), over-coverage (SLAM-known cells outside the ground truth's known area, as a share
+of it), loss events, and ms per frame of the whole step and of its odometry call; then the mean
+and the worst flat.
+
+Usage: python tools/bench_slam_large.py [--json] [--scenes 19,27] [--cache DIR] [--set Grid/CellSize=0.1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CACHE = ROOT / "datasets" / "slam_large"
+SUITE = "bench31"
+# the fixed recording; its name is part of every cached log's name
+RECORDING_NAME = "orient-oracle-240s-s0"
+RECORDING = ["--variant", "orient", "--duration", "240", "--seed", "0", "--set", "recorder.localisation=oracle"]
+
+
+def large_scenes(wanted: str | None) -> list[str]:
+    from recorder.sim.suites import load_suite
+    refs = [r for r in load_suite(SUITE) if r.size == "large"]
+    if wanted:
+        keys = {w.strip() for w in wanted.split(",")}
+        refs = [r for r in refs if r.id in keys or r.id.split("/")[1] in keys]
+        if not refs:
+            raise SystemExit(f"bench_slam_large: --scenes {wanted!r} names no large {SUITE} flat")
+    return [r.id for r in refs]
+
+
+def cached_log(cache: Path, scene: str) -> Path:
+    """The recorded session of ``scene``, recorded now if the cache lacks it (or holds a torn one)."""
+    from recorder.sweep import is_complete
+    path = cache / f"{scene.replace('/', '-')}_{RECORDING_NAME}.mcap"
+    if not is_complete(path):
+        cache.mkdir(parents=True, exist_ok=True)
+        print(f"recording {scene} ({RECORDING_NAME}) into {path} ...", file=sys.stderr, flush=True)
+        r = subprocess.run([sys.executable, "-m", "recorder.cli", "session", "--scene", scene, *RECORDING,
+                            "-o", str(path), "--force", "-q"], capture_output=True, text=True)
+        if r.returncode != 0:
+            raise SystemExit(f"bench_slam_large: recording {scene} failed: {r.stderr.strip().splitlines()[-1:]}")
+    return path
+
+
+class StepTimer:
+    """Times every ``Slam.step`` and, within it, its first registration (the tracking call)."""
+
+    def __init__(self) -> None:
+        from replay.slam.odometry import Odometry
+        from replay.slam.slam import Slam
+        self.odom_s = self.step_s = 0.0
+        self.frames = 0
+        calls: list[float] = []
+        reg, step = Odometry.register, Slam.step
+
+        def timed_register(odo, *a, **kw):
+            t = time.perf_counter()
+            try:
+                return reg(odo, *a, **kw)
+            finally:
+                calls.append(time.perf_counter() - t)
+
+        def timed_step(slam, *a, **kw):
+            calls.clear()
+            t = time.perf_counter()
+            out = step(slam, *a, **kw)
+            dt = time.perf_counter() - t
+            if calls:
+                self.step_s += dt
+                self.odom_s += calls[0]
+                self.frames += 1
+            return out
+
+        self._restore = (Odometry, reg, Slam, step)
+        Odometry.register, Slam.step = timed_register, timed_step
+
+    def close(self) -> None:
+        Odometry, reg, Slam, step = self._restore
+        Odometry.register, Slam.step = reg, step
+
+
+def _final(path: Path, topic: str):
+    from replay.log import LogReader
+    last = None
+    with LogReader(path, warn=False) as log:
+        for m in log.messages([topic]):
+            last = m.value
+    return last
+
+
+def map_scores(recorded: Path, derived: Path) -> tuple[float, float]:
+    """(map IoU over the area the true trajectory saw, over-coverage) of the derived log's final map."""
+    from replay.grid import UNKNOWN, OccupancyGrid
+    from replay.log import LogReader
+    from replay.metrics.align import agreement, resample_to
+
+    with LogReader(recorded, warn=False) as log:
+        gt = log.first("/ground_truth/map")
+        T = next(tf.matrix for tf in log.first("/tf_static") if tf.parent == "world" and tf.child == "map")
+    seen = resample_to(_final(recorded, "/slam/map"), T, gt) >= 0     # mapped from the true poses
+    slam = resample_to(_final(derived, "/slam/map"), T, gt)
+    gt_known = gt.data >= 0
+    over = float(np.count_nonzero((slam >= 0) & ~gt_known)) / max(1, int(np.count_nonzero(gt_known)))
+    within = np.where(seen, slam, UNKNOWN).astype(np.int8)
+    gt_seen = OccupancyGrid(np.where(seen, gt.data, UNKNOWN).astype(np.int8), gt.resolution, gt.origin)
+    return agreement(within, gt_seen)["map_iou"], over
+
+
+def bench_flat(scene: str, log: Path, derived: Path, overrides: list[str]) -> dict:
+    from replay.metrics.trajectory import trajectory_error
+    from replay.slam.replay import replay_slam
+
+    tmp = derived.with_name(f".{derived.name}.partial")
+    tmp.unlink(missing_ok=True)
+    timer = StepTimer()
+    t0 = time.perf_counter()
+    try:
+        res = replay_slam(log, tmp, overrides=overrides, localisation="slam")
+    finally:
+        timer.close()
+    wall = time.perf_counter() - t0
+    os.replace(tmp, derived)
+    err = trajectory_error(derived)
+    iou, over = map_scores(log, derived)
+    n = max(1, timer.frames)
+    return {"scene": scene, "frames": res.frames, "ate_rmse_m": round(err.ate_rmse_m, 4),
+            "yaw_err_deg_max": round(err.yaw_err_deg_max, 2), "yaw_err_deg_rmse": round(err.yaw_err_deg_rmse, 2),
+            "map_iou": round(iou, 4), "over_coverage": round(over, 4), "losses": res.losses,
+            "loop_closures": res.loop_closures, "step_ms": round(1e3 * timer.step_s / n, 2),
+            "odom_ms": round(1e3 * timer.odom_s / n, 2), "replay_s": round(wall, 1)}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true", help="also print one JSON object (last line)")
+    ap.add_argument("--scenes", help="a subset of the large flats: member numbers or ids (19,27)")
+    ap.add_argument("--cache", default=str(CACHE), help=f"where the recorded logs are kept (default {CACHE})")
+    ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
+                    help="SLAM parameter override for the replay (RTAB-Map names)")
+    args = ap.parse_args()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    cache = Path(args.cache)
+    rows = []
+    for scene in large_scenes(args.scenes):
+        log = cached_log(cache, scene)
+        derived = cache / "derived" / (log.stem + ".slam.mcap")
+        derived.parent.mkdir(parents=True, exist_ok=True)
+        r = bench_flat(scene, log, derived, list(args.set))
+        rows.append(r)
+        print(f"{scene}: ATE {r['ate_rmse_m']:.3f} m, heading error max {r['yaw_err_deg_max']:.1f}° "
+              f"(RMSE {r['yaw_err_deg_rmse']:.1f}°), map IoU {r['map_iou']:.3f}, over-coverage "
+              f"{100 * r['over_coverage']:.1f} %, losses {r['losses']}, loops {r['loop_closures']}, "
+              f"{r['step_ms']:.1f} ms/frame (odometry {r['odom_ms']:.1f})", flush=True)
+    step = sum(r["step_ms"] * r["frames"] for r in rows) / max(1, sum(r["frames"] for r in rows))
+    odom = sum(r["odom_ms"] * r["frames"] for r in rows) / max(1, sum(r["frames"] for r in rows))
+    worst = max(rows, key=lambda r: r["ate_rmse_m"])
+    summary = {
+        "scenes": len(rows), "recording": RECORDING_NAME,
+        "ate_rmse_m_mean": round(float(np.mean([r["ate_rmse_m"] for r in rows])), 4),
+        "ate_rmse_m_max": max(r["ate_rmse_m"] for r in rows),
+        "yaw_err_deg_max": max(r["yaw_err_deg_max"] for r in rows),
+        "map_iou_mean": round(float(np.mean([r["map_iou"] for r in rows])), 4),
+        "map_iou_min": min(r["map_iou"] for r in rows),
+        "over_coverage_max": max(r["over_coverage"] for r in rows),
+        "losses_total": sum(r["losses"] for r in rows),
+        "step_ms_160": round(step, 2), "step_over_odom_160": round(step / odom, 3) if odom > 0 else math.nan,
+        "worst": worst["scene"], "flats": rows,
+    }
+    print(f"mean over {len(rows)} flats: ATE {summary['ate_rmse_m_mean']:.3f} m, map IoU "
+          f"{summary['map_iou_mean']:.3f}; worst: ATE {summary['ate_rmse_m_max']:.3f} m ({worst['scene']}), "
+          f"heading error {summary['yaw_err_deg_max']:.1f}°, map IoU {summary['map_iou_min']:.3f}, over-coverage "
+          f"{100 * summary['over_coverage_max']:.1f} %; losses {summary['losses_total']}; "
+          f"{step:.1f} ms/frame, {summary['step_over_odom_160']:.2f}x the odometry call")
+    if args.json:
+        print(json.dumps(summary, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -145,12 +145,26 @@ def make_config(variant: str | None = None, overrides: list[str] | None = None,
     resolved = variant or set_variant or file_variant or "orient"
     variant_explore(resolved)  # an unknown variant, named
     flat = _without_preset(flat, file_variant or resolved)
+    flat = _without_derived_radius(flat)
     cfg = _resolve(resolved, [], flat, overrides)
     if cfg.recorder.mode == "mono":
         # the mode is known only once everything is applied; then apply it all again on top of
         # the monocular defaults, so that the file and --set still win
         cfg = _resolve(resolved, mono_overrides("slam."), flat, overrides)
+    if not any(item.partition("=")[0].strip() == "planner.robot_radius" for item in flat + overrides):
+        # the planner inflates obstacles by the body's radius unless told otherwise
+        cfg.planner.robot_radius = cfg.robot.radius
     return cfg
+
+
+def _without_derived_radius(flat: list[str]) -> list[str]:
+    """A file's items less a ``planner.robot_radius`` equal to its own ``robot.radius`` (a log's
+    config.toml holds both): that value follows the body's radius, it is not a choice."""
+    from replay.config import _parse_value
+    vals = {item.partition("=")[0].strip(): _parse_value(item.partition("=")[2].strip()) for item in flat}
+    body = vals.get("robot.radius", RobotConfig().radius)
+    return [item for item in flat
+            if not (item.partition("=")[0].strip() == "planner.robot_radius" and vals["planner.robot_radius"] == body)]
 
 
 def _take_variant(items: list[str], where: str) -> tuple[str | None, list[str]]:

@@ -100,3 +100,13 @@ def test_mono_mode_takes_its_slam_defaults_and_explicit_settings_win(tmp_path):
     assert make_config("orient", toml_path=p).slam.grid_min_obstacle_height == 0.2
     # the resolved tree, defaults included, is what a log stores
     assert config_from_toml(config_to_toml(mono)) == mono
+
+
+def test_the_planner_inflates_by_the_body_radius_unless_told_otherwise(tmp_path):
+    from recorder.config import config_to_toml
+    assert make_config(None, ["robot.radius=0.3"]).planner.robot_radius == 0.3
+    assert make_config(None, ["robot.radius=0.3", "planner.robot_radius=0.25"]).planner.robot_radius == 0.25
+    # a log's whole config.toml holds both; its planner value followed its body, so it follows the new one
+    p = tmp_path / "log.toml"
+    p.write_text(config_to_toml(make_config()))
+    assert make_config(None, ["robot.radius=0.3"], toml_path=p).planner.robot_radius == 0.3

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from replay.geometry import se2_to_matrix
 from replay.camera import PinholeCamera
@@ -44,3 +45,13 @@ def walk_log(path: Path, scene_id: str = "bench31/03", frames: int = 12, seed: i
                 for _ in range(6):
                     w.step(turn)
     return path
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """Torch on one thread for a module's tests (bit-identical training; a fair share of 2 cores)."""
+    import torch
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)

@@ -14,6 +14,7 @@ from recorder.agent.explorer import Explorer
 from recorder.agent.follower import PathFollower
 from recorder.config import variant_explore
 from replay.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+from replay.geometry import wrap_angle
 
 DT = 0.1
 TURN = math.radians(30.0)
@@ -105,6 +106,33 @@ def test_a_turn_in_place_is_not_undone_by_a_path_that_flips_with_millimetres_of_
     f = follower(look_around=False)
     assert f.step(0.0, (0, 0, 0), True, [(0, 0), (1.0, 0.5)]) == Action.LEFT
     assert f.step(0.1, (0, 0, 0), True, [(0, 0), (1.0, -0.5)]) == Action.RIGHT
+
+
+def test_a_point_just_reached_is_not_turned_back_to_when_a_tick_forward_leaves_its_tolerance():
+    # bench31/14, oracle, seed 0, 55-87 s: the planner's path from the robot's (inflated) cell
+    # began by stepping back to (0.5, -1.4), then went north.  Within the 0.15 m tolerance of it
+    # the robot turned north; one tick forward put the point 0.152 m away, it became the next
+    # point again, and the robot turned 120° back: left, right, a tick forward, for 30 s, until
+    # the 10 m frontier beyond was blacklisted for no progress.
+    tail = [(0.6, -1.4), (0.5, -1.4), (0.5, -0.6), (1.4, 3.8)]
+    f = follower(look_around=False)
+    x, y, yaw = 0.62, -1.30, math.atan2(-1.4 + 1.30, 0.5 - 0.62)
+    turns = []
+    for k in range(300):
+        # the planner steps back to (0.5, -1.4) while the robot is in the cell it must leave
+        # (within 0.2 m of where it stood), and goes straight north from beyond
+        inside = math.hypot(x - 0.62, y + 1.30) < 0.2
+        a = f.step(k * DT, (x, y, yaw), True, [(x, y)] + (tail if inside else tail[2:]))
+        if a == Action.FORWARD:
+            x, y = x + 0.025 * math.cos(yaw), y + 0.025 * math.sin(yaw)
+        elif a in (Action.LEFT, Action.RIGHT):
+            yaw = wrap_angle(yaw + TURN * DT * (1 if a == Action.LEFT else -1))
+            if not turns or turns[-1] != a:
+                turns.append(a)
+        if y > -0.9:
+            break
+    assert y > -0.9, (x, y, turns)     # on its way north, to the point after
+    assert len(turns) <= 2, turns      # toward (0.5, -1.4), then north; never back
 
 
 def test_follower_stays_without_a_path_and_at_the_goal():

@@ -10,21 +10,13 @@ import zipfile
 import pytest
 import torch
 
-from depth_samples import walk_log
+from depth_samples import walk_log, one_thread  # noqa: F401  (autouse fixture)
 from replay.cli import build_parser, main
 from replay.depth import (DepthError, ModelConfig, TrainConfig, evaluate_depth, load_checkpoint,
                           load_depth_source, train_depth, write_dataset)
 
 TINY = ModelConfig(height=64, width=64, width_mult=0.25)
 SCENES = ["bench31/03", "bench31/04", "bench31/05"]
-
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from depth_samples import walk_log
+from depth_samples import walk_log, one_thread  # noqa: F401  (autouse fixture)
 from replay.cli import main
 from replay.depth import (DepthError, ModelConfig, PairDataset, TrainConfig, build_model, depth_metrics,
                           evaluate_depth, load_checkpoint, load_depth_source, train_depth, write_dataset)
@@ -14,14 +14,6 @@ from replay.depth.losses import berhu, logl1, silog
 from replay.depth.train import train_step, weights_hash
 
 TINY = ModelConfig(height=64, width=64, width_mult=0.25)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
 
 
 @pytest.fixture(scope="module")

@@ -51,6 +51,9 @@ class PathFollower:
         self._turn_to: tuple[float, float] | None = None  # the target of the turn in place under way
         self._turn_goal: tuple[float, float] = (0.0, 0.0)  # the end of the path it was taken from
         self._refresh_until: float | None = None
+        # path points reached on the way to the current goal (see _follow)
+        self._reached: list[tuple[float, float]] = []
+        self._reached_goal: tuple[float, float] | None = None
 
     def refresh(self, t: float) -> None:
         """Start a 360° turn in place at ``t`` (move_base's rotate recovery)."""
@@ -105,6 +108,14 @@ class PathFollower:
             self.mode = "follow"
         return self._follow(pose, path)
 
+    def _near_reached(self, p: tuple[float, float], x: float, y: float, tol: float) -> bool:
+        """``p`` was reached for the current goal and lies within twice the tolerance: a step
+        back, not a point still ahead (one farther back, a doorway the path returns through,
+        is not skipped)."""
+        if math.hypot(p[0] - x, p[1] - y) > 2.0 * tol:
+            return False
+        return any(math.hypot(p[0] - q[0], p[1] - q[1]) < 0.03 for q in self._reached)
+
     def _recover(self, t: float) -> Action:
         phases = self._phases()
         if self.mode != "recovery":
@@ -136,12 +147,31 @@ class PathFollower:
             return Action.STAY
         x, y, yaw = pose
         tol = self.cfg.waypoint_tolerance
+        goal = (float(path[-1][0]), float(path[-1][1]))
+        if self._reached_goal is None or math.hypot(goal[0] - self._reached_goal[0],
+                                                    goal[1] - self._reached_goal[1]) > tol:
+            self._reached, self._reached_goal = [], goal
+        for p in path[1:-1]:
+            q = (float(p[0]), float(p[1]))
+            if math.hypot(q[0] - x, q[1] - y) <= tol and \
+                    not any(math.hypot(q[0] - r[0], q[1] - r[1]) < 0.03 for r in self._reached):
+                self._reached = (self._reached + [q])[-16:]
         target = steering_point(path, (x, y), tol)
+        if target is not None and self._near_reached(target, x, y, tol):
+            # a point the robot already reached for this goal, just behind it again: the planner's
+            # path from a cell it must leave first (an inflated one) can start by stepping back to
+            # that point, and one forward tick puts it out of the tolerance again.  Turning to it,
+            # then to the point after, then back (bench31/14, oracle, seed 0, 55-87 s: 120° left,
+            # 120° right, a tick forward, for 30 s, until the 10 m frontier was blacklisted) never
+            # ends; the next point does.
+            ahead = [(float(p[0]), float(p[1])) for p in path[1:]
+                     if math.hypot(p[0] - x, p[1] - y) > tol and not self._near_reached(p, x, y, tol)]
+            if ahead:
+                target = ahead[0]
         if target is None:
             self._turn_to = None
             self.arrived = True
             return Action.STAY
-        goal = (float(path[-1][0]), float(path[-1][1]))
         lock = self._turn_to
         if lock is not None and \
                 math.hypot(goal[0] - self._turn_goal[0], goal[1] - self._turn_goal[1]) <= tol and \

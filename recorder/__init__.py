@@ -1,3 +1,5 @@
 """vslam-explore recorder: the live closed loop that produces session logs."""
 
-__version__ = "0.1.0"
+from replay import __version__  # one version for the project: replay/__init__.py
+
+__all__ = ["__version__"]

@@ -299,7 +299,12 @@ def test_usage_errors_are_one_line_and_version_is_printed(capsys):
         with pytest.raises(SystemExit) as e:
             main(["--version"])
         assert e.value.code == 0
-        assert capsys.readouterr().out.strip().endswith("0.1.0")
+        # one version, from replay/__init__.py, the installed distribution's too (pyproject reads it)
+        from importlib.metadata import version
+
+        from replay import __version__ as project_version
+        assert capsys.readouterr().out.strip().endswith(" " + project_version)
+        assert version("vslam-explore") == project_version
 
 
 def test_json_is_one_object_on_the_last_line_of_every_command_that_offers_it(recorded_log, dataset, tmp_path,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import pytest
 
@@ -73,11 +72,26 @@ def test_toml_file_overrides_apply(tmp_path):
         make_config("orient", toml_path=p)
 
 
-def test_default_tree_has_every_section():
-    cfg = Config()
-    for name in ("sim", "camera", "robot", "slam", "explore", "planner", "follower", "recorder"):
-        assert hasattr(cfg, name)
-    assert not math.isnan(cfg.camera.hfov_deg)
+def test_the_default_tree_round_trips_through_the_toml_a_log_stores():
+    from recorder.config import config_from_toml, config_to_toml
+    for variant in VARIANTS:
+        cfg = make_config(variant, ["slam.Grid/CellSize=0.1"])
+        assert config_from_toml(config_to_toml(cfg)) == cfg
+
+
+def test_docs_configuration_md_is_generated_from_the_tree_as_it_is(tmp_path):
+    """docs/configuration.md is tools/config_table.py's output: a key, default or range changed
+    in the code and not in the reference fails here."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "configuration.md"
+    r = subprocess.run([sys.executable, str(root / "tools" / "config_table.py"), "-o", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert out.read_text() == (root / "docs" / "configuration.md").read_text(), \
+        "docs/configuration.md is stale: run tools/config_table.py -o docs/configuration.md"
 
 
 def test_mono_mode_takes_its_slam_defaults_and_explicit_settings_win(tmp_path):

@@ -8,13 +8,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
-from recorder.config import VARIANTS
 from recorder import __version__
+from recorder.config import VARIANTS
 from replay.errors import Parser as _Parser
-from replay.errors import VslamError, run_main
+from replay.errors import VslamError, plural, run_main
 
 
 def _cmd_scenes_list(args: argparse.Namespace) -> int:
@@ -139,7 +140,6 @@ def _cmd_session(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGINT, previous)
     check_output(out, args.force, kind="log", inputs=inputs)  # again: it may have appeared meanwhile
-    import os
     os.replace(tmp, out)
     result.path = out
     print(result.summary())
@@ -200,7 +200,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     for r in res.results:
         if r.status == "failed":
             print(f"failed: {r.name} after {r.attempts} attempt(s): {r.error}", file=sys.stderr)
-    line = (f"sweep {out}: {_plural(len(jobs), 'job')}: {res.count('done')} done, {res.count('skipped')} skipped, "
+    line = (f"sweep {out}: {plural(len(jobs), 'job')}: {res.count('done')} done, {res.count('skipped')} skipped, "
             f"{res.count('failed')} failed")
     left = len(jobs) - res.count("done") - res.count("skipped") - res.count("failed")
     print(f"{line}, {left} not run (interrupted: the same command resumes the sweep)" if res.interrupted else line)
@@ -211,10 +211,6 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     if res.interrupted:
         return 130
     return 1 if res.count("failed") else 0
-
-
-def _plural(n: int, word: str) -> str:
-    return f"{n} {word}" + ("" if n == 1 else "s")
 
 
 def build_parser() -> argparse.ArgumentParser:

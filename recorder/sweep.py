@@ -229,8 +229,8 @@ def run_job(job: Job, out_dir: str, retries: int = 2, timeout_s: float | None = 
             break
     # the session's own unfinished files; the next run of the sweep records the job again
     tmp.unlink(missing_ok=True)
-    partial = tmp.parent / f".{tmp.name}.partial"
-    partial.unlink(missing_ok=True)
+    from recorder.session import partial_path
+    partial_path(tmp).unlink(missing_ok=True)
     if stop.event.is_set():
         return JobResult(job.name, "interrupted", attempt)
     return JobResult(job.name, "failed", attempt, error=error)

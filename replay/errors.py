@@ -1,4 +1,4 @@
-"""The project's error base class and the command-line error contract."""
+"""The project's error base class and the command-line contract (errors, parser, wording)."""
 
 from __future__ import annotations
 
@@ -41,6 +41,16 @@ def run_main(fn: Callable[[list[str]], int], argv: list[str] | None, prog: str) 
         where = f"{err.filename}: " if err.filename else ""
         print(f"{prog}: error: {where}{err.strerror or err}", file=sys.stderr)
         return 2
+
+
+def plural(n: int, word: str) -> str:
+    """``1 session``, ``2 sessions``."""
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
+def mean_count(x: float) -> str:
+    """A count averaged over repeats: ``3``, or ``2.33`` where the repeats differ."""
+    return f"{x:.0f}" if float(x).is_integer() else f"{x:.2f}"
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):

@@ -112,8 +112,9 @@ class PathFollower:
         """``p`` was reached for the current goal and lies within twice the tolerance: a step
         back, not a point still ahead (one farther back, a doorway the path returns through,
         is not skipped)."""
-        if math.hypot(p[0] - x, p[1] - y) > 2.0 * tol:
-            return False
+        return math.hypot(p[0] - x, p[1] - y) <= 2.0 * tol and self._was_reached(p)
+
+    def _was_reached(self, p) -> bool:
         return any(math.hypot(p[0] - q[0], p[1] - q[1]) < 0.03 for q in self._reached)
 
     def _recover(self, t: float) -> Action:
@@ -153,8 +154,7 @@ class PathFollower:
             self._reached, self._reached_goal = [], goal
         for p in path[1:-1]:
             q = (float(p[0]), float(p[1]))
-            if math.hypot(q[0] - x, q[1] - y) <= tol and \
-                    not any(math.hypot(q[0] - r[0], q[1] - r[1]) < 0.03 for r in self._reached):
+            if math.hypot(q[0] - x, q[1] - y) <= tol and not self._was_reached(q):
                 self._reached = (self._reached + [q])[-16:]
         target = steering_point(path, (x, y), tol)
         if target is not None and self._near_reached(target, x, y, tol):

@@ -151,7 +151,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     if r.loss_plot:
         print(f"loss curve: {r.loss_plot}")
     if args.json:
-        print(json.dumps(_jsonable(r), sort_keys=True))
+        # the wall-clock training time stays on the human line: a result holds no clock
+        print(json.dumps({k: v for k, v in _jsonable(r).items() if k != "seconds"}, sort_keys=True))
     return 0
 
 

@@ -46,23 +46,28 @@ def relative_names(paths: Sequence[str | os.PathLike[str]]) -> list[str]:
     return [p.relative_to(root).as_posix() for p in real]
 
 
+def sha256_file(path: str | os.PathLike[str]) -> str:
+    """Hex sha256 of a file, read in blocks."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def distinct_logs(paths: Sequence[Path]) -> tuple[list[Path], list[tuple[Path, Path]]]:
     """The logs with duplicate contents left out: (kept, [(left out, the earlier copy)]).
 
     The same file named twice (a folder and a log in it), a hard link or a byte-identical
     copy is one session, and counts once.
     """
-    import hashlib
-
     seen: dict[tuple[int, str], Path] = {}
     kept: list[Path] = []
     dropped: list[tuple[Path, Path]] = []
     for p in paths:
-        h = hashlib.sha256()
-        with open(p, "rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                h.update(block)
-        key = (p.stat().st_size, h.hexdigest())
+        key = (p.stat().st_size, sha256_file(p))
         if key in seen:
             dropped.append((p, seen[key]))
         else:

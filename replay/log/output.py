@@ -66,7 +66,7 @@ def input_overlap(out: Path, inputs: Iterable[str | os.PathLike[str]]) -> str | 
     return None
 
 
-def _describe(p: Path) -> str:
+def _describe(p: Path, what: str) -> str:
     if p.is_dir():
         names = sorted(q.name for q in p.iterdir())
         if not names:
@@ -75,7 +75,7 @@ def _describe(p: Path) -> str:
         return f"a folder of {len(names)} entr{'y' if len(names) == 1 else 'ies'} ({shown}) " \
                "that this project did not write"
     size = p.stat().st_size
-    return f"a file of {size} bytes that is not {{what}}"
+    return f"a file of {size} bytes that is not {what}"
 
 
 def _is_log(p: Path, derived: bool) -> bool:
@@ -162,7 +162,7 @@ def check_output(path: str | os.PathLike[str], force: bool, *, kind: str,
         if not written_by_us(p, kind):
             what = KINDS[kind][1]
             raise LogError(f"{p} is in the way: --force replaces only {what} this project wrote, and it is "
-                           + _describe(p).replace("{what}", what))
+                           + _describe(p, what))
     if not p.parent.is_dir():
         raise LogError(f"{p.parent}: no such directory")
     return p

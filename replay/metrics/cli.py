@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from replay.errors import VslamError
+from replay.errors import VslamError, mean_count, plural
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -67,20 +67,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
         # the mean finish time counts an unfinished session with its length: not a time when none finished
         fin = (f"mean finish time {e['finish_time_s']:.0f} s (unfinished sessions count with their length)"
                if e["finished"] > 0 else "none reached 95 %")
-        print(f"{key}: {_plural(e['n_sessions'], 'session')}, losses {e['losses']:.1f}, finished "
-              f"{_count(e['finished'])} of {_plural(e['n_scenes'], 'scene')}, {fin}")
+        print(f"{key}: {plural(e['n_sessions'], 'session')}, losses {e['losses']:.1f}, finished "
+              f"{mean_count(e['finished'])} of {plural(e['n_scenes'], 'scene')}, {fin}")
     print(f"report: {args.output}/report.md (with sessions.parquet, summary.json, table.md, figures, maps)")
     if args.json:
         import json
         print(json.dumps({"report": str(args.output), "sessions": len(metrics), "duplicates": len(dropped),
                           "warnings": warnings, "summary": summary}, sort_keys=True))
     return 0
-
-
-def _plural(n: int, word: str) -> str:
-    return f"{n} {word}" + ("" if n == 1 else "s")
-
-
-def _count(x: float) -> str:
-    """A mean count over repeats: ``3``, or ``2.33`` where the repeats differ."""
-    return f"{x:.0f}" if float(x).is_integer() else f"{x:.2f}"

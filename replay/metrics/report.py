@@ -21,6 +21,7 @@ from typing import Iterable
 
 import numpy as np
 
+from replay.errors import mean_count, plural
 from replay.metrics.align import agreement, resample_to
 from replay.metrics.coverage import CHECKPOINTS_S
 from replay.metrics.session import TIME_SHARES, SessionMetrics
@@ -188,10 +189,6 @@ def effects_markdown(eff: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _plural(n: int, word: str) -> str:
-    return f"{n} {word}" + ("" if n == 1 else "s")
-
-
 def _mean(values: Iterable) -> float | None:
     v = [x for x in values if x is not None]
     return round(float(np.mean(v)), 6) if v else None
@@ -205,7 +202,7 @@ def table_markdown(summary: dict, with_paper: bool = True) -> str:
         v = e["variant"]
         extra = e["group"][len(v):] if e["group"].startswith(v) else f" {e['group']}"
         name = PAPER_NAMES.get(v, v) + extra + (f" ({e['mode']})" if e["mode"] != "rgbd" else "")
-        fin = f"{e['finished']:.0f}" if float(e["finished"]).is_integer() else f"{e['finished']:.2f}"
+        fin = mean_count(e["finished"])
         lines.append(f"| {name} | {e['losses']:.1f} | {fin} of {e['n_scenes']} | "
                      f"{e['finish_time_s']:.0f} | {e['n_sessions']} |")
     if with_paper:
@@ -252,7 +249,7 @@ def report_markdown(summary: dict, rows: list[dict], figures: list[str], maps: l
     scenes = len({r["scene"] for r in rows})
     durations = sorted({r["duration_s"] for r in rows})
     lines = ["# Exploration report", "",
-             f"{_plural(n, 'session')} over {_plural(scenes, 'scene')}; session lengths "
+             f"{plural(n, 'session')} over {plural(scenes, 'scene')}; session lengths "
              f"{durations[0]:.0f}–{durations[-1]:.0f} s.", ""]
     lines += [f"**Note:** {w}." for w in warnings] + ([""] if warnings else [])
     lines += [

@@ -222,16 +222,13 @@ def _flat_config(text: str | None) -> dict:
 
 def _check_done(m: SessionMetrics, meta: dict, grid: OccupancyGrid, robot: tuple[float, float]) -> None:
     """Fill ``reachable_left`` / ``walled_off_reachable`` of a session that reported done."""
-    import tomllib
-
     from replay.metrics.frontiers import reachable_frontiers
     try:
-        tree = tomllib.loads(meta["config"]["toml"])
-        radius = float(tree["planner"]["robot_radius"])
-        min_size = float(tree["explore"]["min_frontier_size"])
-        excl_r = float(tree["explore"].get("blacklist_radius", 0.25))
+        radius = float(m.config["planner.robot_radius"])
+        min_size = float(m.config["explore.min_frontier_size"])
+        excl_r = float(m.config.get("explore.blacklist_radius", 0.25))
         black = json.loads(meta["result"].get("blacklist", "[]"))
-    except (KeyError, ValueError, tomllib.TOMLDecodeError):
+    except (KeyError, ValueError, TypeError):
         return
     # one flood fill: leave out what was blacklisted for another reason, then tell the walled-off
     # entries (reachable anyway: a planner or centroid fault) from the rest (left reachable)

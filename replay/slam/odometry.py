@@ -70,7 +70,6 @@ class Odometry:
                  fallback_iterations: list[int] | None = None, depth_outlier: float = 0.07,
                  depth_huber: float = 0.05):
         self.camera = camera
-        self.K = o3c.Tensor(camera.K)
         self.T_bc = base_to_camera_optical(mount_height)
         self.T_cb = np.linalg.inv(self.T_bc)
         self.method = strategy
@@ -114,37 +113,20 @@ class Odometry:
         return Registration(T, float(fitness), float(rmse), float(oop), True)
 
     def _frame(self, rgbd: o3d.t.geometry.RGBDImage):
-        """The frame's numpy-built pyramid (replay.slam.pyramids), cached like :meth:`_pyramid`."""
+        """The frame's numpy-built pyramid for Open3D's methods (replay.slam.pyramids)."""
         from replay.slam.pyramids import FramePyramid
 
-        key = id(rgbd)
-        hit = self._frames.get(key)
-        if hit is not None:
-            return hit[1]
-        pyr = FramePyramid(rgbd.color.as_tensor().numpy(), rgbd.depth.as_tensor().numpy()[..., 0],
-                           self.camera.K, self.depth_max, self._levels, self.depth_outlier)
-        if len(self._frames) >= 8:
-            self._frames.pop(next(iter(self._frames)))
-        self._frames[key] = (rgbd, pyr)
-        return pyr
+        return _cached(self._frames, rgbd, lambda: FramePyramid(
+            rgbd.color.as_tensor().numpy(), rgbd.depth.as_tensor().numpy()[..., 0], self.camera.K,
+            self.depth_max, self._levels, self.depth_outlier))
 
     def _pyramid(self, rgbd: o3d.t.geometry.RGBDImage, levels: int):
-        """The frame's gray and depth pyramid, cached for the last few frames seen: a keyframe
-        is registered against many times. The cache holds the image itself, so an id it
-        keys on cannot be reused by another image while cached."""
+        """The frame's gray and depth pyramid for planar_intensity."""
         from replay.slam.planar import Pyramid, gray
 
-        key = id(rgbd)
-        hit = self._pyramids.get(key)
-        if hit is not None and len(hit[1].images) >= levels:
-            return hit[1]
-        color = rgbd.color.as_tensor().numpy()
-        depth = rgbd.depth.as_tensor().numpy()[..., 0]
-        pyr = Pyramid(gray(color), depth, levels)
-        if len(self._pyramids) >= 8:
-            self._pyramids.pop(next(iter(self._pyramids)))
-        self._pyramids[key] = (rgbd, pyr)
-        return pyr
+        return _cached(self._pyramids, rgbd, lambda: Pyramid(
+            gray(rgbd.color.as_tensor().numpy()), rgbd.depth.as_tensor().numpy()[..., 0], levels),
+            fits=lambda pyr: len(pyr.images) >= levels)
 
     def _register_planar(self, source, target, guess: np.ndarray, crit) -> Registration:
         from replay.slam.planar import align_planar
@@ -156,6 +138,20 @@ class Odometry:
         if not res.solved:
             return Registration(guess.copy(), 0.0, 0.0, 0.0, False)
         return Registration(se2_to_matrix(res.x, res.y, res.yaw), res.fitness, res.inlier_rmse, 0.0, True)
+
+
+def _cached(store: dict, rgbd, make, fits=lambda value: True):
+    """A value made from a frame, kept for the last 8 frames seen: a keyframe is registered
+    against many times.  The store holds the image itself, so the id it keys on cannot be
+    reused by another image while cached."""
+    hit = store.get(id(rgbd))
+    if hit is not None and fits(hit[1]):
+        return hit[1]
+    value = make()
+    if len(store) >= 8:
+        store.pop(next(iter(store)))
+    store[id(rgbd)] = (rgbd, value)
+    return value
 
 
 _RAYS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}

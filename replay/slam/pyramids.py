@@ -27,18 +27,13 @@ import numpy as np
 import open3d as o3d
 import open3d.core as o3c
 
+from replay.slam.planar import gray  # 0.299 R + 0.587 G + 0.114 B in float32, Open3D's (IPP's) weights
+
 _od = o3d.t.pipelines.odometry
 _G5 = np.exp(-np.arange(-2, 3, dtype=np.float64) ** 2 / 2.0)
 _G5 = (_G5 / _G5.sum()).astype(np.float32)
 _PYR_W = np.array([0.0625, 0.25, 0.375, 0.25, 0.0625], np.float32)
 _PYR_W25 = np.outer(_PYR_W, _PYR_W).reshape(-1).astype(np.float32)
-
-
-def gray(color01: np.ndarray) -> np.ndarray:
-    """Intensity (H, W) float32 of an RGB image in [0, 1], Open3D's (IPP's) weights."""
-    c = color01
-    return (c[..., 0] * np.float32(0.299) + c[..., 1] * np.float32(0.587)
-            + c[..., 2] * np.float32(0.114)).astype(np.float32)
 
 
 def blur5(img: np.ndarray) -> np.ndarray:

@@ -10,7 +10,6 @@ divergence.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import tomllib
 from dataclasses import dataclass
@@ -23,6 +22,7 @@ from replay.config import ConfigError, apply_overrides, dict_to_toml, from_dict,
 from replay.errors import VslamError
 from replay.log import LogReader, LogWriter
 from replay.log import types as T
+from replay.log.files import sha256_file
 from replay.log.fastcdr import value_from_cdr
 from replay.slam.config import SlamConfig
 from replay.slam.messages import SLAM_TOPICS, slam_messages
@@ -65,15 +65,6 @@ class ReplayResult:
     loop_closures: int
     compared: int = 0
     divergence: Divergence | None = None
-
-
-def sha256_file(path: str | Path) -> str:
-    """Hex sha256 of a file, read in blocks."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def recorded_config(meta: dict[str, dict[str, str]], path: str) -> dict[str, Any]:

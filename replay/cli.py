@@ -21,6 +21,7 @@ PROG = "vslam-replay"
 COMMAND_MODULES: tuple[str, ...] = (
     "replay.log.cli",       # info, recover
     "replay.export.cli",    # export
+    "replay.importing.cli", # import
     "replay.metrics.cli",   # eval
     "replay.slam.cli",      # slam
     "replay.depth.cli",     # dataset, train-depth, eval-depth

@@ -246,3 +246,20 @@ def test_every_option_of_the_depth_commands_has_help_and_shows_its_default(comma
             shown = fmt._get_help_string(action)
             assert "(default" in shown, f"{command} {action.option_strings[0]}: no default in its help"
             assert " ".join((shown % {**vars(action), "default": action.default}).split()) in text
+
+
+# -- 5. dataset warns of a log with a damaged footer, as info, slam, eval and export do ------------
+
+def test_dataset_of_a_log_with_a_cut_footer_warns_once_and_still_builds(recorded_log, tmp_path, capsys):
+    # the footer record (29 bytes) and the closing magic (8): every chunk intact, no summary
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(recorded_log.read_bytes()[:-37])
+    warning = f"vslam-replay: warning: {cut}: no summary (unfinished recording?); reading by linear scan"
+    assert main(["info", str(cut)]) == 0
+    assert capsys.readouterr().err.splitlines() == [warning]
+    out = tmp_path / "ds"
+    assert main(["dataset", str(cut), "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert err.splitlines().count(warning) == 1 and "error" not in err, err
+    info = json.loads((out / "info.json").read_text())
+    assert info["pairs"] == 80 and info["splits"]["train"]["pairs"] == 80

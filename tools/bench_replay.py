@@ -66,7 +66,7 @@ def pure_odometry(src: Path) -> dict:
         c = resolve_slam_config(tree, [])
         camera = log.camera()
         static = log.first("/tf_static") if "/tf_static" in log.topics else []
-        odom = Odometry(camera, _mount_height(static, tree), c.odom_strategy, c.odom_depth_max,
+        odom = Odometry(camera, _mount_height(static, tree)[0], c.odom_strategy, c.odom_depth_max,
                         c.odom_iterations, c.odom_planar, c.odom_fallback_iterations)
         prev, frame, eye = None, {}, np.eye(4)
         for m in log.messages([RGB, DEPTH], decode="value"):

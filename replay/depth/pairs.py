@@ -65,7 +65,9 @@ def describe_log(path: Path) -> LogSource:
     from replay.log.errors import LogError
 
     try:
-        with LogReader(path, required_topics=[COLOR, DEPTH, INFO], warn=False) as log:
+        # the one open of each log that warns (an unfinished log, read by linear scan), as
+        # info, slam, eval and export do; read_pairs opens it again without a second warning
+        with LogReader(path, required_topics=[COLOR, DEPTH, INFO]) as log:
             meta = log.metadata()
     except MissingTopicsError as err:
         raise DepthError(f"{path}: cannot make image–depth pairs: {err}") from err

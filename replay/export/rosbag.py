@@ -22,7 +22,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from replay.log import types as T
-from replay.log.errors import LogError
+from replay.log.errors import LogError, MissingTopicsError
 from replay.log.output import atomic_output, check_output
 from replay.log.reader import LogReader
 
@@ -71,6 +71,7 @@ def export_log(log: str | os.PathLike[str], out: str | os.PathLike[str], *,
 
     Raises:
         LogError: unreadable log, existing output without ``force``, or a write failure.
+        MissingTopicsError: the log holds no readable message.
     """
     if to not in ("ros1", "ros2"):
         raise LogError(f"unknown bag format {to!r}: valid are ros1, ros2")
@@ -80,6 +81,10 @@ def export_log(log: str | os.PathLike[str], out: str | os.PathLike[str], *,
     with LogReader(log) as reader, atomic_output(out, force, kind=kind, inputs=[log],
                                                  written_by="vslam-replay export") as tmp:
         topics = reader.topics
+        if not any(info.count for info in topics.values()):
+            # a header and a torn first chunk: refused as slam, eval and dataset refuse it (the
+            # temporary output goes with the error)
+            raise MissingTopicsError(f"{log}: no message to export; has {', '.join(sorted(topics)) or 'none'}")
         try:
             if to == "ros2":
                 plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3

@@ -35,6 +35,7 @@ KINDS = {
     "report": ("folder", "an eval report"),
     "dataset": ("folder", "a depth dataset"),
     "ros2-bag": ("folder", "a ROS 2 bag"),
+    "tum-folder": ("folder", "a TUM RGB-D folder (vslam-replay export --to tum)"),
     "scene-views": ("folder", "a scenes-show folder"),
 }
 

@@ -15,7 +15,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", metavar="DERIVED",
                    help="derived log (one LOG) or folder (several); not needed with --check")
     p.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
-                   help="SLAM parameter override, RTAB-Map names (Grid/CellSize=0.1)")
+                   help="SLAM parameter override, RTAB-Map names (Grid/CellSize=0.1), or camera.mount_height=H "
+                        "(a log that does not say how high its camera is: else estimated from depth)")
     p.add_argument("--depth", default="recorded", metavar="recorded|sensor|net:CKPT",
                    help="depth SLAM consumes: as recorded (a monocular log's predicted depth, else the "
                         "sensor's), the sensor depth, or a depth network's prediction")
@@ -111,6 +112,8 @@ def cmd_slam(args: argparse.Namespace) -> int:
     for r in results:
         line = (f"{r.source}: {r.frames} frames, {r.keyframes} keyframes, {r.loop_closures} loop closures, "
                 f"{r.losses} tracking losses")
+        if r.mount_height_from not in ("/tf_static", "the recorded configuration"):
+            line += f"; camera height {r.mount_height:g} m from {r.mount_height_from}"
         if args.check:
             if r.divergence is None:
                 line += f"; fidelity check passed ({r.compared} /slam/* messages bit-identical)"
@@ -124,6 +127,7 @@ def cmd_slam(args: argparse.Namespace) -> int:
         import json
         print(json.dumps([{"source": r.source, "output": r.output, "frames": r.frames, "keyframes": r.keyframes,
                            "loop_closures": r.loop_closures, "losses": r.losses,
+                           "mount_height": r.mount_height, "mount_height_from": r.mount_height_from,
                            "check": None if not args.check else (r.divergence is None),
                            "divergence": None if r.divergence is None else str(r.divergence)}
                           for r in results], sort_keys=True))

@@ -31,7 +31,7 @@ RGB, DEPTH = "/camera/color/image_raw", "/camera/depth/image_raw"
 GT_POSE = "/ground_truth/pose"
 PREDICTED = "/camera/depth/predicted"  # monocular sessions: the network depth SLAM consumed
 COPIED = ("/tf_static", "/ground_truth/map", "/ground_truth/pose", "/camera/color/camera_info", "/cmd_vel")
-COPIED_METADATA = ("session", "scene", "seeds", "ground_truth", "versions")
+COPIED_METADATA = ("session", "scene", "seeds", "ground_truth", "versions", "source")
 
 
 class ReplayError(VslamError):
@@ -65,6 +65,8 @@ class ReplayResult:
     loop_closures: int
     compared: int = 0
     divergence: Divergence | None = None
+    mount_height: float | None = None
+    mount_height_from: str = ""
 
 
 def recorded_config(meta: dict[str, dict[str, str]], path: str) -> dict[str, Any]:
@@ -73,10 +75,33 @@ def recorded_config(meta: dict[str, dict[str, str]], path: str) -> dict[str, Any
     Raises:
         ReplayError: the log holds no configuration.
     """
+    if "config" not in meta and "source" in meta:
+        return {}  # an imported recording without SLAM: SLAM's defaults
     try:
         return tomllib.loads(meta["config"]["toml"])
     except (KeyError, tomllib.TOMLDecodeError) as err:
         raise ReplayError(f"{path}: no recorded configuration (metadata record 'config')") from err
+
+
+def split_mount_height(items: list[str]) -> tuple[float | None, list[str]]:
+    """``camera.mount_height=H`` out of ``--set`` items; the rest are SLAM parameters.
+
+    Raises:
+        ConfigError: a value that is not a height in 0.05..3 m.
+    """
+    h, rest = None, []
+    for item in items:
+        key, _, value = item.partition("=")
+        if key.strip() == "camera.mount_height":
+            try:
+                h = float(value)
+            except ValueError:
+                raise ConfigError(f"camera.mount_height={value!r}: not a number") from None
+            if not 0.05 <= h <= 3.0:
+                raise ConfigError(f"camera.mount_height={h:g} is outside 0.05..3 m")
+        else:
+            rest.append(item)
+    return h, rest
 
 
 def resolve_slam_config(tree: dict[str, Any], overrides: list[str]) -> SlamConfig:
@@ -128,11 +153,34 @@ def _first_difference(a: Any, b: Any, path: str = "") -> tuple[str, Any, Any] | 
     return None
 
 
-def _mount_height(static: list, tree: dict[str, Any]) -> float:
+def _mount_height(static: list, tree: dict[str, Any], log=None, camera=None, depth_topic: str = DEPTH,
+                  given: float | None = None) -> tuple[float, str]:
+    """The camera's height above the floor and where it came from: ``--set``, the log's
+    ``/tf_static``, its recorded configuration, or (an imported recording that says
+    nothing) the floor plane in its first depth images."""
+    if given is not None:
+        return given, "--set camera.mount_height"
     for tf in static:
         if tf.parent == "base_link":
-            return float(tf.matrix[2, 3])
-    return float(tree.get("camera", {}).get("mount_height", 1.25))
+            return float(tf.matrix[2, 3]), "/tf_static"
+    if "mount_height" in tree.get("camera", {}):
+        return float(tree["camera"]["mount_height"]), "the recorded configuration"
+    if log is None:
+        return 1.25, "the default"
+    from replay.slam.floor import estimate_floor
+    depths, seen = [], 0
+    for m in log.messages([depth_topic]):   # every 5th of the first 200: views that differ
+        if seen % 5 == 0:
+            depths.append(m.value)
+        seen += 1
+        if seen >= 200:
+            break
+    est = estimate_floor(depths, camera)
+    if est is None:
+        raise ReplayError(f"{log.path}: the log does not say how high the camera is, and no floor plane is in "
+                          f"its first {seen} depth images: give --set camera.mount_height=H")
+    return round(est.height_m, 3), (f"depth: the floor plane in {est.frames} of the first {seen} frames, "
+                                    f"tilt {est.tilt_deg:.1f}°")
 
 
 def replay_slam(source: str | Path, output: str | Path | None, *, overrides: list[str] = (),
@@ -178,9 +226,11 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
             # network depth on an RGB-D log: SLAM as a monocular session runs it, under --set
             from replay.slam.config import mono_overrides
             mono_defaults = mono_overrides()
-        slam_cfg = resolve_slam_config(tree, mono_defaults + list(overrides))
+        given_height, slam_overrides = split_mount_height(list(overrides))
+        slam_cfg = resolve_slam_config(tree, mono_defaults + slam_overrides)
         camera = log.camera()
         static = log.first("/tf_static") if "/tf_static" in log.topics else []
+        height, height_from = _mount_height(static, tree, log, camera, given=given_height)
         recorded_loc = tree.get("recorder", {}).get("localisation", "slam")
         loc = recorded_loc if localisation is None else localisation
         if loc not in ("slam", "oracle"):
@@ -200,9 +250,9 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
             if depth_source is not None:
                 raise ReplayError("oracle localisation with a depth network is not supported by replay; "
                                   "record the session in mono mode instead")
-            slam = OracleSlam(slam_cfg, camera, _mount_height(static, tree), T_world_map)
+            slam = OracleSlam(slam_cfg, camera, height, T_world_map)
         else:
-            slam = Slam(slam_cfg, camera, mount_height=_mount_height(static, tree), depth_source=depth_source)
+            slam = Slam(slam_cfg, camera, mount_height=height, depth_source=depth_source)
         n_frames = log.topics[RGB].count
         writer = None
         if output is not None:
@@ -217,13 +267,17 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
             new_tree = dict(tree)
             new_tree["slam"] = to_dict(slam_cfg)
             new_tree["recorder"] = dict(tree.get("recorder", {}), localisation=loc)
+            if height_from != "/tf_static":
+                new_tree["camera"] = dict(tree.get("camera", {}), mount_height=height)
             writer.add_metadata("config", {"toml": dict_to_toml(new_tree)})
             writer.add_metadata("replay", {
                 "source": Path(source).name, "source_sha256": sha256_file(source),
                 "overrides": json.dumps(list(overrides)), "depth": depth_label, "localisation": loc,
-                "slam_parameters": dict_to_toml({"slam": to_dict(slam_cfg)})})
+                "slam_parameters": dict_to_toml({"slam": to_dict(slam_cfg)}),
+                "mount_height": repr(height), "mount_height_from": height_from})
         result = ReplayResult(source=source, output=str(output) if output is not None else None,
-                              frames=0, losses=0, keyframes=0, loop_closures=0)
+                              frames=0, losses=0, keyframes=0, loop_closures=0, mount_height=height,
+                              mount_height_from=height_from)
         # a monocular log replays on the predicted depth it recorded, unless another source is asked for
         use_predicted = depth_source is None and depth_label == "sensor" and PREDICTED in log.topics \
             and not sensor_depth

@@ -263,6 +263,21 @@ def test_slam_runs_on_an_imported_16uc1_bag_and_its_check_is_bit_exact(recorded_
         assert r.topics["/slam/odom"].count == len(frames)
     assert main(["slam", str(with_slam), "--check", "-q"]) == 0
     assert "fidelity check passed" in capsys.readouterr().out
+    # eval reports what a log without a true map supports, and leaves the rest empty
+    assert main(["eval", str(with_slam), "-o", str(tmp_path / "report"), "-q", "--no-maps"]) == 0
+    assert "no /ground_truth/map" in capsys.readouterr().out
+    import pyarrow.parquet as pq
+    row = pq.read_table(tmp_path / "report" / "sessions.parquet").to_pylist()[0]
+    assert row["scene"] == "robot.bag" and row["variant"] == "imported"
+    assert row["finished"] is None and row["coverage_rel_end"] is None and row["coverage_rel_60"] is None
+    from replay.metrics.session import evaluate_log
+    assert row["path_length_m"] == pytest.approx(evaluate_log(recorded_log, keep_maps=False).path_length_m, abs=1e-6)
+    # and the image-depth pairs for the depth network come out of it as from a recording
+    assert main(["dataset", str(plain), "-o", str(tmp_path / "pairs"), "-q"]) == 0
+    assert "warning" not in capsys.readouterr().err
+    shard = next((tmp_path / "pairs").rglob("train-*.parquet"))
+    cols = pq.read_table(shard, columns=["scene"]).to_pylist()
+    assert len(cols) == len(frames) and {c["scene"] for c in cols} == {"robot.bag"}
 
 
 def test_the_floor_estimate_finds_the_simulated_camera_height(recorded_log):

@@ -253,3 +253,25 @@ def test_writer_exception_still_leaves_a_complete_file(tmp_path: Path) -> None:
             raise RuntimeError("simulator crashed")
     with LogReader(path) as log:
         assert log.complete and log.topics[IMAGE].count == 1
+
+
+def test_a_log_cut_anywhere_in_its_summary_reads_as_incomplete_not_corrupt(tmp_path):
+    """A tail torn inside the summary section (say a summary offset record) is an unfinished
+    file, whatever the byte: every message before it is read, none is reported corrupt."""
+    import warnings as _w
+
+    from log_samples import write_sample
+    from replay.log import LogReader
+    src = tmp_path / "s.mcap"
+    write_sample(src, frames=5)
+    data = src.read_bytes()
+    with LogReader(src) as r:
+        n = sum(1 for _ in r.messages())
+    cut = tmp_path / "cut.mcap"
+    for k in range(1, 400):
+        cut.write_bytes(data[:-k])
+        with _w.catch_warnings():
+            _w.simplefilter("ignore")
+            with LogReader(cut) as r:
+                got = sum(1 for _ in r.messages())
+        assert got == n, k

@@ -219,8 +219,10 @@ class DatasetSummary:
     bytes: int
 
     def describe(self) -> str:
-        parts = [f"{k} {v['pairs']} pairs / {len(v['scenes'])} scenes" for k, v in self.splits.items() if v["pairs"]]
-        return (f"{self.pairs} pairs from {self.logs} logs ({'; '.join(parts)}), "
+        from replay.errors import plural
+        parts = [f"{k} {plural(v['pairs'], 'pair')} / {plural(len(v['scenes']), 'scene')}"
+                 for k, v in self.splits.items() if v["pairs"]]
+        return (f"{plural(self.pairs, 'pair')} from {plural(self.logs, 'log')} ({'; '.join(parts)}), "
                 f"{self.bytes / 1e6:.1f} MB")
 
 

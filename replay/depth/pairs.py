@@ -80,6 +80,8 @@ def describe_log(path: Path) -> LogSource:
             scene = json.loads(meta["scene"]["spec"]).get("id")
         except (ValueError, AttributeError):
             scene = None
+    if not scene and meta.get("source", {}).get("name"):   # an imported recording: its source names it
+        scene = meta["source"]["name"]
     if not scene:
         warnings.warn(f"{path}: no scene id in its metadata; using the file name as the scene")
         scene = path.stem

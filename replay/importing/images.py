@@ -50,14 +50,16 @@ def to_rgb(a: np.ndarray, encoding: str) -> np.ndarray:
     """rgb8 from a decoded colour image of the given encoding (bgr8 from OpenCV's decoder)."""
     if encoding == "rgb8":
         return np.ascontiguousarray(a)
+    import cv2  # its SIMD swaps channels several times faster than a strided numpy copy
+    a = np.ascontiguousarray(a)
     if encoding == "bgr8":
-        return np.ascontiguousarray(a[:, :, ::-1])
+        return cv2.cvtColor(a, cv2.COLOR_BGR2RGB)
     if encoding == "rgba8":
-        return np.ascontiguousarray(a[:, :, :3])
+        return cv2.cvtColor(a, cv2.COLOR_RGBA2RGB)
     if encoding == "bgra8":
-        return np.ascontiguousarray(a[:, :, 2::-1])
+        return cv2.cvtColor(a, cv2.COLOR_BGRA2RGB)
     if encoding == "mono8":
-        return np.ascontiguousarray(np.repeat(a[:, :, None], 3, axis=2))
+        return cv2.cvtColor(a, cv2.COLOR_GRAY2RGB)
     raise ImageError(f"colour encoding {encoding!r} is not supported; supported: {', '.join(COLOR_ENCODINGS)}")
 
 

@@ -215,6 +215,11 @@ class LogReader:
                     report.bytes_lost = self.path.stat().st_size - offset
                 return
             except _PARSE_ERRORS as err:
+                if self._runs_past_end(offset):   # the record is cut by the end of the file: a torn tail
+                    if report is not None:
+                        report.truncated_at = offset
+                        report.bytes_lost = self.path.stat().st_size - offset
+                    return
                 raise CorruptLogError(f"{self.path}: corrupt record at byte {offset}") from err
             if isinstance(rec, Chunk):
                 if report is not None:
@@ -234,6 +239,16 @@ class LogReader:
                 yield from inner
             elif isinstance(rec, (Schema, Channel, Message, Metadata, Attachment)):
                 yield rec
+
+    def _runs_past_end(self, offset: int) -> bool:
+        """Whether the record at ``offset`` says it is longer than what the file has left
+        (mcap's parser raises a struct error, not EndOfFile, for some of those cuts)."""
+        size = self.path.stat().st_size
+        self._f.seek(offset)
+        head = self._f.read(9)
+        if len(head) < 9:
+            return True
+        return offset + 9 + int.from_bytes(head[1:9], "little") > size
 
     def scan(self, *, skip_corrupt: bool = False) -> ScanReport:
         """Read the whole file once, checking every chunk; what it holds and where it ends.

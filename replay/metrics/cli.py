@@ -65,6 +65,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
         print(f"vslam-replay eval: warning: {w}", file=sys.stderr)
     for key, e in summary.items():
         # the mean finish time counts an unfinished session with its length: not a time when none finished
+        if e["finished"] is None:  # no true map in these logs (imported recordings)
+            print(f"{key}: {plural(e['n_sessions'], 'session')}, losses {e['losses']:.1f}; no /ground_truth/map: "
+                  f"relative coverage, finished scenes and finish time are left empty (absolute coverage, "
+                  f"path length and losses are in the report)")
+            continue
         fin = (f"mean finish time {e['finish_time_s']:.0f} s (unfinished sessions count with their length)"
                if e["finished"] > 0 else "none reached 95 %")
         print(f"{key}: {plural(e['n_sessions'], 'session')}, losses {e['losses']:.1f}, finished "

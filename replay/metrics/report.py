@@ -42,7 +42,8 @@ def session_row(m: SessionMetrics, name: str | None = None) -> dict:
            "mode": m.mode,
            "seed": m.seed, "area_m2": m.area_m2, "size": m.size, "duration_s": round(m.duration_s, 6),
            "planned_s": m.planned_s if m.planned_s == m.planned_s else round(m.duration_s, 6),
-           "gt_known_m2": round(m.gt_known_m2, 6), "finished": m.finished,
+           "gt_known_m2": None if m.gt_known_m2 != m.gt_known_m2 else round(m.gt_known_m2, 6),
+           "finished": m.finished,
            "finish_time_s": m.finish_time_s, "losses": m.losses, "path_length_m": round(m.path_length_m, 6), "bumps": m.bumps,
            "localisation": m.localisation, "end_reason": m.end_reason,
            "reachable_left": m.reachable_left, "walled_off_reachable": m.walled_off_reachable}
@@ -52,8 +53,10 @@ def session_row(m: SessionMetrics, name: str | None = None) -> dict:
     # only a session that ended done carries its final coverage forward
     for cp, ar in m.checkpoints().items():
         row[f"coverage_abs_{cp}"] = None if ar is None else round(ar[0], 6)
-        row[f"coverage_rel_{cp}"] = None if ar is None else round(ar[1], 6)
-    row["coverage_rel_end"] = round(m.coverage_rel[-1], 6) if m.coverage_rel else 0.0
+        row[f"coverage_rel_{cp}"] = None if ar is None or ar[1] != ar[1] else round(ar[1], 6)
+    # no true map (an imported recording): no relative coverage, rather than a made-up one
+    row["coverage_rel_end"] = (None if m.gt_known_m2 != m.gt_known_m2 else
+                               round(m.coverage_rel[-1], 6) if m.coverage_rel else 0.0)
     if m.final_map is not None and m.ground_truth is not None and m.T_world_map is not None:
         ag = agreement(resample_to(m.final_map, m.T_world_map, m.ground_truth), m.ground_truth)
         row["coverage_aligned"] = round(ag["coverage_aligned"], 6)
@@ -62,6 +65,11 @@ def session_row(m: SessionMetrics, name: str | None = None) -> dict:
         row["coverage_aligned"] = None
         row["map_iou"] = None
     return row
+
+
+def _pct1(x: float | None) -> str:
+    """A share as ``61.6 %``; empty (–) where the logs do not support one."""
+    return "–" if x is None else f"{100 * x:.1f} %"
 
 
 def _variant_key(v: str) -> tuple[int, str]:
@@ -87,14 +95,17 @@ def summarize(rows: list[dict]) -> dict:
             by_seed[r["seed"]].append(r)
         runs = list(by_seed.values())
         # an unfinished session did not finish within the length it was given
-        finish = [r["finish_time_s"] if r["finished"] else r.get("planned_s", r["duration_s"]) for r in g]
+        finish = [r["finish_time_s"] if r["finished"] else r.get("planned_s", r["duration_s"]) for r in g
+                  if r["finished"] is not None]   # None: no true map to finish against
+        known = [[r for r in run if r["finished"] is not None] for run in runs]
         entry = {
             "variant": g[0]["variant"], "label": g[0]["label"], "group": g[0].get("group", g[0]["label"]),
             "mode": g[0]["mode"],
             "n_sessions": len(g), "n_scenes": len({r["scene"] for r in g}), "n_repeats": len(runs),
             "losses": float(np.mean([sum(r["losses"] for r in run) for run in runs])),
-            "finished": float(np.mean([sum(bool(r["finished"]) for r in run) for run in runs])),
-            "finish_time_s": float(np.mean(finish)),
+            "finished": float(np.mean([sum(bool(r["finished"]) for r in run) for run in known]))
+            if finish else None,
+            "finish_time_s": float(np.mean(finish)) if finish else None,
             "map_iou": _mean([r["map_iou"] for r in g]),
             "coverage_aligned": _mean([r["coverage_aligned"] for r in g]),
         }
@@ -202,9 +213,9 @@ def table_markdown(summary: dict, with_paper: bool = True) -> str:
         v = e["variant"]
         extra = e["group"][len(v):] if e["group"].startswith(v) else f" {e['group']}"
         name = PAPER_NAMES.get(v, v) + extra + (f" ({e['mode']})" if e["mode"] != "rgbd" else "")
-        fin = mean_count(e["finished"])
-        lines.append(f"| {name} | {e['losses']:.1f} | {fin} of {e['n_scenes']} | "
-                     f"{e['finish_time_s']:.0f} | {e['n_sessions']} |")
+        fin = "–" if e["finished"] is None else f"{mean_count(e['finished'])} of {e['n_scenes']}"
+        ft = "–" if e["finish_time_s"] is None else f"{e['finish_time_s']:.0f}"
+        lines.append(f"| {name} | {e['losses']:.1f} | {fin} | {ft} | {e['n_sessions']} |")
     if with_paper:
         lines += ["", "The paper (31 scenes × 5 repeats, RGB-D, 240 s):", "",
                   "| Variant | Tracking losses | Finished scenes | Avg. finish time (s) |", "|---|---:|---:|---:|"]
@@ -237,7 +248,7 @@ def compare_markdown(rows: list[dict]) -> str:
                 r = group[i]
                 iou = "–" if r["map_iou"] is None else f"{r['map_iou']:.3f}"
                 flag = f" ({r['path']})" if len(group) > 1 else ""
-                vals.append(f"{100 * r['coverage_rel_end']:.1f} % / {iou} / {r['losses']}{flag}")
+                vals.append(f"{_pct1(r['coverage_rel_end'])} / {iou} / {r['losses']}{flag}")
             lines.append(f"| {scene} | {seed} | " + " | ".join(vals) + " |")
     return "\n".join(lines) + "\n"
 
@@ -281,8 +292,9 @@ def report_markdown(summary: dict, rows: list[dict], figures: list[str], maps: l
         iou = "–" if r["map_iou"] is None else f"{r['map_iou']:.3f}"
         bumps = "–" if r.get("bumps") is None else str(r["bumps"])
         flag = f" **{r['incomplete']}**" if r.get("incomplete") else ""
-        lines.append(f"| {r['path']}{flag} | {r['scene']} | {r['area_m2']:.0f} | {r['group']} | {r['seed']} | "
-                     f"{100 * r['coverage_rel_end']:.1f} % | {fin} | {r['losses']} | {r['path_length_m']:.1f} | "
+        area = "–" if r["area_m2"] != r["area_m2"] else f"{r['area_m2']:.0f}"
+        lines.append(f"| {r['path']}{flag} | {r['scene']} | {area} | {r['group']} | {r['seed']} | "
+                     f"{_pct1(r['coverage_rel_end'])} | {fin} | {r['losses']} | {r['path_length_m']:.1f} | "
                      f"{bumps} | {iou} |")
     if maps:
         lines += ["", "## Maps (SLAM map aligned by the start pose, beside the ground truth)", ""]

@@ -13,7 +13,10 @@ from replay.grid import OccupancyGrid
 from replay.log import LogReader
 from replay.metrics.coverage import CHECKPOINTS_S, FINISHED_AT, coverage_abs
 
-REQUIRED = ("/slam/map", "/slam/status", "/ground_truth/map", "/tf_static")
+REQUIRED = ("/slam/map", "/slam/status")
+# without these (an imported recording), what needs the true map is left empty: relative
+# coverage, map agreement and the small/large split; the rest is reported
+GROUND_TRUTH = ("/ground_truth/map", "/tf_static")
 
 
 @dataclass
@@ -68,7 +71,10 @@ class SessionMetrics:
         return None
 
     @property
-    def finished(self) -> bool:
+    def finished(self) -> bool | None:
+        """Reached 95 %; None without a true map (an imported recording): not known."""
+        if self.gt_known_m2 != self.gt_known_m2:
+            return None
         return self.finish_time_s is not None
 
     @property
@@ -112,14 +118,16 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
         meta = log.metadata()
         sess = meta.get("session", {})
         scene = json.loads(meta["scene"]["spec"]) if "scene" in meta else {}
+        if "source" in meta and "id" not in scene:   # an imported recording: named after its source
+            scene = {"id": meta["source"].get("name", "?")}
         area = float(scene.get("area_m2", math.nan))
-        gt = log.first("/ground_truth/map")
+        gt = log.first("/ground_truth/map") if "/ground_truth/map" in log.topics else None
         T = None
-        for tf in log.first("/tf_static"):
+        for tf in (log.first("/tf_static") if "/tf_static" in log.topics else []):
             if tf.parent == "world" and tf.child == "map":
                 T = tf.matrix
-        gt_known = gt.known_area_m2()
-        variant = sess.get("variant", "?")
+        gt_known = gt.known_area_m2() if gt is not None else math.nan
+        variant = sess.get("variant", "imported" if "source" in meta else "?")
         loc = sess.get("localisation", "slam")
         # how the session ended; a derived log carries its source's (slam.replay: source_result)
         result = meta.get("result") or meta.get("source_result") or {}
@@ -138,7 +146,8 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
         m = SessionMetrics(path=str(path), scene=sess.get("scene", scene.get("id", "?")),
                            variant=variant, mode=sess.get("mode", "rgbd"), label=label,
                            seed=int(sess.get("seed", 0)), area_m2=area,
-                           size="small" if area < 60 else "large", duration_s=log.duration_s,
+                           size="" if area != area else "small" if area < 60 else "large",
+                           duration_s=log.duration_s,
                            planned_s=float(sess.get("duration_s", "nan")),
                            gt_known_m2=gt_known, ground_truth=gt if keep_maps else None, T_world_map=T,
                            localisation=loc, end_reason=result.get("end_reason"))
@@ -164,7 +173,7 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
                 ca = coverage_abs(msg.value)
                 m.times_s.append(t)
                 m.coverage_abs_m2.append(ca)
-                m.coverage_rel.append(ca / gt_known if gt_known > 0 else 0.0)
+                m.coverage_rel.append(ca / gt_known if gt_known > 0 else 0.0 if gt is not None else math.nan)
                 last_map = msg.value
             elif msg.topic == "/slam/status":
                 m.losses = int(msg.value.n_losses)

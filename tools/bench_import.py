@@ -1,0 +1,153 @@
+"""Benchmark ``vslam-replay import`` against rosbags reading the same bag.
+
+Writes a ROS 1 bag the way the tests do (tests/bag_samples.py: a camera driver's bgr8
+colour, 16UC1 depth, camera info and a motion-capture pose, 30 Hz, 640×480, render-like
+frames), then, alternating in one run, times:
+- read: rosbags' AnyReader reading and deserialising every message import uses;
+- import: the whole import (topics found, pairing, decoding, writing the log), with each
+  chunk compression (zstd, the default, then lz4 and none).
+
+Prints ``import_fps`` (frames per second of the import), ``import_over_read`` (the
+median import time over the median read time; goal <= 1.5) and the import's peak RSS
+in a child process for a short and a 10× longer bag (``import_rss_mb_short`` /
+``_long``: streaming keeps them level).
+
+    python tools/bench_import.py [--json] [--seconds 60] [--repeats 3] [--rss 10,100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+from bag_samples import BagWriter  # noqa: E402
+from replay.camera import PinholeCamera  # noqa: E402
+from replay.geometry import se2_to_matrix  # noqa: E402
+
+PERIOD_NS = 33_333_333  # 30 Hz
+COMPRESSIONS = ("zstd", "lz4", "none")   # zstd: the default, as recorded logs
+
+
+def frames(width: int, height: int, n: int = 8, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Render-like frames: shaded blocks with texture and sensor noise; depth in mm."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
+    out = []
+    for i in range(n):
+        base = np.kron(rng.uniform(40, 220, (height // 8, width // 8, 3)), np.ones((8, 8, 1)))
+        shade = (0.6 + 0.4 * np.sin((xx + 3 * i) / width * 6.0))[..., None]
+        bgr = np.clip(base * shade + rng.normal(0, 3, base.shape), 0, 255).astype(np.uint8)
+        depth = 1000.0 * (1.0 + 3.0 * (yy / height) + 0.5 * np.sin(xx / 17.0 + i)) + rng.normal(0, 2, yy.shape)
+        out.append((bgr, np.clip(depth, 0, 65535).astype(np.uint16)))
+    return out
+
+
+def write_bag(path: Path, seconds: float, width: int = 640, height: int = 480) -> int:
+    """A driver-like ROS 1 bag; returns its frame count."""
+    cam = PinholeCamera.from_hfov(width, height, 69.0)
+    fr = frames(width, height)
+    n = int(round(seconds * 1e9 / PERIOD_NS))
+    with BagWriter(path, "ros1") as w:
+        for i in range(n):
+            t = 1_700_000_000_000_000_000 + i * PERIOD_NS
+            bgr, depth = fr[i % len(fr)]
+            w.image("/camera/color/image_raw", t, bgr, "bgr8")
+            w.camera_info("/camera/color/camera_info", t, cam)
+            w.image("/camera/aligned_depth_to_color/image_raw", t + 1_000_000, depth, "16UC1")
+            w.pose("/mocap/pose", t, se2_to_matrix(0.01 * i, 0.0, 0.001 * i))
+    return n
+
+
+def time_read(bag: Path) -> float:
+    """rosbags reading and deserialising every message import uses."""
+    from rosbags.highlevel import AnyReader
+    t0 = time.perf_counter()
+    with AnyReader([bag]) as r:
+        for c, _, raw in r.messages(connections=r.connections):
+            r.deserialize(raw, c.msgtype)
+    return time.perf_counter() - t0
+
+
+def time_import(bag: Path, out: Path, compression: str = "zstd") -> float:
+    from replay.importing.bag import open_bag
+    from replay.importing.core import import_source
+    t0 = time.perf_counter()
+    src = open_bag(bag)
+    try:
+        import_source(src, out, compression=compression)
+    finally:
+        src.close()
+    return time.perf_counter() - t0
+
+
+def child_rss(bag: Path, out: Path) -> float:
+    """Peak RSS (MB) of ``vslam-replay import`` in a fresh process."""
+    code = ("import resource, sys; sys.path.insert(0, %r); from replay.cli import main; "
+            "rc = main(['import', %r, '-o', %r, '-q', '--force']); "
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)" % (str(ROOT), str(bag), str(out)))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return float(r.stdout.strip().splitlines()[-1])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0, help="length of the timed bag")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--rss", default="10,100", help="short and long bag lengths (s) for the RSS check")
+    ap.add_argument("--json", action="store_true", help="also print the figures as one JSON line")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory(prefix="bench_import_") as tmp:
+        tmp = Path(tmp)
+        bag = tmp / "driver.bag"
+        n = write_bag(bag, args.seconds)
+        size_gb = bag.stat().st_size / 1e9
+        print(f"bag: {n} frames, 640x480 bgr8 + 16UC1 at 30 Hz, {size_gb:.2f} GB (ROS 1)")
+        time_read(bag)  # page cache warm for both
+        reads, imports = [], {c: [] for c in COMPRESSIONS}
+        for _ in range(args.repeats):
+            reads.append(time_read(bag))
+            for c in COMPRESSIONS:
+                imports[c].append(time_import(bag, tmp / "out.mcap", c))
+                (tmp / "out.mcap").unlink()
+        tr = statistics.median(reads)
+        tis = {c: statistics.median(v) for c, v in imports.items()}
+        ti = tis["zstd"]
+        print(f"read+deserialise (rosbags): {tr:.2f} s median of {args.repeats} ({', '.join(f'{x:.2f}' for x in reads)})")
+        for c, v in imports.items():
+            print(f"import --compression {c}: {tis[c]:.2f} s median ({', '.join(f'{x:.2f}' for x in v)}); "
+                  f"{n / tis[c]:.1f} frames/s; import/read {tis[c] / tr:.2f}" + (" (goal <= 1.5)" if c == "zstd" else ""))
+        bag.unlink()
+        short_s, long_s = (float(x) for x in args.rss.split(","))
+        rss = []
+        for secs in (short_s, long_s):
+            b = tmp / f"rss_{secs:g}.bag"
+            write_bag(b, secs)
+            rss.append(child_rss(b, tmp / "rss.mcap"))
+            b.unlink()
+            (tmp / "rss.mcap").unlink()
+        print(f"peak RSS of import: {rss[0]:.0f} MB for {short_s:g} s, {rss[1]:.0f} MB for {long_s:g} s "
+              f"(ratio {rss[1] / rss[0]:.2f})")
+    if args.json:
+        print(json.dumps({"import_fps": round(n / ti, 2), "import_over_read": round(ti / tr, 3),
+                          "read_s": round(tr, 3), "import_s": round(ti, 3), "frames": n,
+                          "import_over_read_lz4": round(tis["lz4"] / tr, 3),
+                          "import_over_read_none": round(tis["none"] / tr, 3),
+                          "import_rss_mb_short": round(rss[0], 1), "import_rss_mb_long": round(rss[1], 1),
+                          "rss_seconds": [short_s, long_s]}, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

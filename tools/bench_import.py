@@ -31,6 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "tools"))
 
 from bag_samples import BagWriter  # noqa: E402
 from replay.camera import PinholeCamera  # noqa: E402
@@ -40,18 +41,11 @@ PERIOD_NS = 33_333_333  # 30 Hz
 COMPRESSIONS = ("zstd", "lz4", "none")   # zstd: the default, as recorded logs
 
 
-def frames(width: int, height: int, n: int = 8, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Render-like frames: shaded blocks with texture and sensor noise; depth in mm."""
-    rng = np.random.default_rng(seed)
-    yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
-    out = []
-    for i in range(n):
-        base = np.kron(rng.uniform(40, 220, (height // 8, width // 8, 3)), np.ones((8, 8, 1)))
-        shade = (0.6 + 0.4 * np.sin((xx + 3 * i) / width * 6.0))[..., None]
-        bgr = np.clip(base * shade + rng.normal(0, 3, base.shape), 0, 255).astype(np.uint8)
-        depth = 1000.0 * (1.0 + 3.0 * (yy / height) + 0.5 * np.sin(xx / 17.0 + i)) + rng.normal(0, 2, yy.shape)
-        out.append((bgr, np.clip(depth, 0, 65535).astype(np.uint16)))
-    return out
+def frames(width: int, height: int, n: int = 8) -> list[tuple[np.ndarray, np.ndarray]]:
+    """bench_log's render-like frames as a camera driver sends them: bgr8 and 16UC1 mm."""
+    from bench_log import frames as log_frames
+    return [(np.ascontiguousarray(rgb[:, :, ::-1]), np.clip(depth * 1000.0, 0, 65535).astype(np.uint16))
+            for rgb, depth in log_frames(width, height, n)]
 
 
 def write_bag(path: Path, seconds: float, width: int = 640, height: int = 480) -> int:

@@ -22,7 +22,6 @@ import heapq
 import math
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
@@ -88,14 +87,6 @@ class PlanningMap:
         self.unk = self.unknown.ravel().astype(np.uint8).tobytes()
         self._graph: csr_matrix | None = None
         self._fields: dict[int, list[float]] = {}
-        self._clear: list[float] | None = None
-
-    def clearance(self) -> list[float]:
-        """Per padded cell: the distance (cells) from its centre to the nearest lethal cell's."""
-        if self._clear is None:
-            free = (~self.lethal).astype(np.uint8)
-            self._clear = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE).ravel().tolist()
-        return self._clear
 
     # -- coordinates ---------------------------------------------------------------
     def index_of(self, x: float, y: float) -> int | None:
@@ -213,31 +204,6 @@ def line_of_sight(pm: PlanningMap, a: int, b: int) -> float:
     return 1.0 + (pm.unknown_cost - 1.0) * u / cnt
 
 
-def leaves_inflation(pm: PlanningMap, a: int, b: int) -> bool:
-    """Whether the segment a→b, from a start inside the inflation zone, never goes closer to an
-    obstacle than the start is (nor into one) before it leaves the zone.
-
-    A robot that has come within the inflation of a wall (a corner cut, SLAM's noise) plans
-    from the nearest cell outside it; driving to that cell first is a turn toward a point a
-    few centimetres away, then a turn back onto the path (30 % of the in-place turning in the
-    large bench31 flats).  Straight to the path's next vertex is as safe when it moves away
-    from the wall or along it, and that is what this checks, cell by cell on the segment.
-    """
-    clear, blk, W = pm.clearance(), pm.blk, pm.W
-    floor = clear[a] - 0.5
-    r0, c0 = divmod(a, W)
-    r1, c1 = divmod(b, W)
-    n = max(abs(r1 - r0), abs(c1 - c0)) * 2
-    for k in range(1, n + 1):
-        f = k / n
-        c = int(round(r0 + (r1 - r0) * f)) * W + int(round(c0 + (c1 - c0) * f))
-        if blk[c] and clear[c] < floor:
-            return False
-        if clear[c] < 1.0:  # a lethal cell
-            return False
-    return True
-
-
 def _start_cell(pm: PlanningMap, start: tuple[float, float]):
     """(raw, snapped) padded index of the start, or a no-path Plan."""
     if pm.empty:
@@ -268,12 +234,9 @@ def _to_plan(pm: PlanningMap, start, s_raw: int, cells: list[int], gcost: float,
              expansions: int) -> Plan:
     pts = [pm.world_of(i) for i in cells]
     pts[0] = (float(start[0]), float(start[1]))
-    if s_raw != cells[0]:  # started inside the inflation: leave it straight to the next vertex, or
-        if len(cells) >= 2 and leaves_inflation(pm, s_raw, cells[1]):   # through the snapped cell
-            gcost += math.dist(pts[0], pts[1]) - math.dist(pm.world_of(cells[0]), pts[1])
-        else:
-            pts.insert(1, pm.world_of(cells[0]))
-            gcost += math.dist(pts[0], pts[1])
+    if s_raw != cells[0]:  # started inside the inflation: leave it through the snapped cell
+        pts.insert(1, pm.world_of(cells[0]))
+        gcost += math.dist(pts[0], pts[1])
     length = sum(math.dist(p, q) for p, q in zip(pts, pts[1:]))
     return Plan(True, pts, length, gcost, "", expansions)
 

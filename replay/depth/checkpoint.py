@@ -42,13 +42,12 @@ def save_checkpoint(path: str | os.PathLike[str], model: FastDepth, *, data: dic
     Raises:
         LogError: the file exists without ``force``, or is not a checkpoint, or is an input.
     """
-    from replay import __version__
     from replay.log.output import atomic_output
 
     state = {k: v.detach().to("cpu").contiguous() for k, v in model.state_dict().items()}
     ckpt = {"format": FORMAT, "version": FORMAT_VERSION, "model": model.cfg.to_dict(), "state_dict": state,
             "data": data, "train": train, "metrics": metrics, "history": history, "init": init,
-            "versions": {"vslam-explore": __version__, "torch": str(torch.__version__)}}
+            "versions": _versions(torch)}
     with atomic_output(path, force, kind="checkpoint", inputs=inputs) as tmp:
         torch.save(ckpt, tmp)
     return Path(path)
@@ -61,6 +60,17 @@ _LEGACY_MAGICS = tuple(pickle.dumps(0x1950A86A20F9469CFC6C, protocol=p) for p in
 # the keys a checkpoint needs to give a network; the others are provenance, optional
 REQUIRED = ("model", "state_dict")
 OPTIONAL = ("data", "train", "metrics", "history", "init", "versions")
+
+
+def _versions(torch) -> dict[str, str]:
+    """What trained a checkpoint: the package version, torch's, and the git revision."""
+    from replay import __version__
+    from replay.log.metadata import REVISION, code_revision
+    out = {"vslam-explore": __version__, "torch": str(torch.__version__)}
+    rev = code_revision()
+    if rev:
+        out[REVISION] = rev
+    return out
 
 
 def _kind_of(head: bytes) -> str:

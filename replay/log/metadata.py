@@ -4,7 +4,8 @@ Records (MCAP Metadata, string → string):
     ``scene``     spec: the scene spec as JSON
     ``seeds``     one key per seed, decimal text
     ``config``    toml: the complete resolved configuration
-    ``versions``  package → version
+    ``versions``  package → version, and ``vslam-explore.revision``: the git commit
+                  (``-dirty`` with changed tracked files) when run from a checkout
     ``rosbag2``   serialized_metadata: what rosbag2's mcap storage writes at close
 Attachments: ``scene.json``, ``config.toml``, ``ground_truth_map.png``.
 """
@@ -13,9 +14,12 @@ from __future__ import annotations
 
 import json
 import struct
+import subprocess
 import sys
 import zlib
+from functools import lru_cache
 from importlib import metadata as importlib_metadata
+from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
@@ -26,17 +30,43 @@ from replay.log import types as T
 SCENE, SEEDS, CONFIG, VERSIONS, ROSBAG2 = "scene", "seeds", "config", "versions", "rosbag2"
 
 _PACKAGES = ("vslam-explore", "numpy", "scipy", "opencv-python-headless", "open3d", "torch",
-             "pybullet", "mcap", "mcap-ros2-support", "rosbags")
+             "pybullet", "mcap", "rosbags")
+
+
+REVISION = "vslam-explore.revision"
+
+
+@lru_cache(maxsize=1)
+def code_revision() -> str | None:
+    """The git commit this code runs from, ``<sha>`` or ``<sha>-dirty`` (tracked files
+    changed); None outside a checkout (an installed wheel: its version says what it is)."""
+    root = Path(__file__).resolve().parents[2]
+    if not (root / ".git").exists():
+        return None
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=20)
+        if head.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=20)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head.stdout.strip() + ("-dirty" if dirty.returncode != 0 or dirty.stdout.strip() else "")
 
 
 def package_versions(packages: tuple[str, ...] = _PACKAGES) -> dict[str, str]:
-    """Versions of the packages a session's results depend on (absent ones left out)."""
+    """Versions of the packages a result depends on (absent ones left out), and the exact
+    code: ``vslam-explore.revision`` when run from a git checkout."""
     out = {"python": ".".join(map(str, sys.version_info[:3]))}
     for name in packages:
         try:
             out[name] = importlib_metadata.version(name)
         except importlib_metadata.PackageNotFoundError:
             pass
+    rev = code_revision()
+    if rev:
+        out[REVISION] = rev
     return out
 
 

@@ -46,7 +46,8 @@ def session_row(m: SessionMetrics, name: str | None = None) -> dict:
            "finished": m.finished,
            "finish_time_s": m.finish_time_s, "losses": m.losses, "path_length_m": round(m.path_length_m, 6), "bumps": m.bumps,
            "localisation": m.localisation, "end_reason": m.end_reason,
-           "reachable_left": m.reachable_left, "walled_off_reachable": m.walled_off_reachable}
+           "reachable_left": m.reachable_left, "walled_off_reachable": m.walled_off_reachable,
+           "revision": m.revision, "source_revision": m.source_revision}
     for k in TIME_SHARES:
         row[f"time_{k}"] = None if m.time_shares is None else m.time_shares[k]
     # a checkpoint after the session was cut (by its length, Ctrl-C, a torn file) is left empty:
@@ -262,6 +263,9 @@ def report_markdown(summary: dict, rows: list[dict], figures: list[str], maps: l
     lines = ["# Exploration report", "",
              f"{plural(n, 'session')} over {plural(scenes, 'scene')}; session lengths "
              f"{durations[0]:.0f}–{durations[-1]:.0f} s.", ""]
+    revs = revisions(rows)
+    lines += [f"Code revision{'s' if len(revs) != 1 else ''} of the logs: "
+              f"{', '.join(f'`{r}`' for r in revs) if revs else 'not recorded'}.", ""]
     lines += [f"**Note:** {w}." for w in warnings] + ([""] if warnings else [])
     lines += [
              "## Table 1", "", table_markdown(summary), "",
@@ -349,6 +353,31 @@ def name_groups(metrics: list[SessionMetrics]) -> tuple[list[str], list[str]]:
     return names, warn
 
 
+def revisions(rows: list[dict]) -> list[str]:
+    """The code revisions the report's logs were made at (recorded and, for derived logs, the
+    recording of their sources), sorted."""
+    return sorted({r[k] for r in rows for k in ("revision", "source_revision") if r.get(k)})
+
+
+def revision_warnings(rows: list[dict]) -> list[str]:
+    """Warnings when the logs come from several revisions, or from another than this code's."""
+    from replay.log.metadata import code_revision
+    revs = revisions(rows)
+    out = []
+    if len(revs) > 1:
+        out.append(f"the logs come from {len(revs)} code revisions ({', '.join(r[:12] for r in revs)}): "
+                   f"their numbers may differ for that reason alone")
+    running = code_revision()
+    if running and revs and any(r != running for r in revs):
+        out.append(f"the logs were made at {', '.join(r[:12] for r in revs if r != running)}; this eval runs "
+                   f"at {running[:12]}")
+    unknown = sum(1 for r in rows if not r.get("revision"))
+    if unknown and revs:
+        out.append(f"{unknown} log{'s' if unknown != 1 else ''} do{'es' if unknown == 1 else ''} not record "
+                   f"the code revision")
+    return out
+
+
 def write_report(metrics: list[SessionMetrics], out_dir: Path, *, compare: bool = False,
                  map_images: bool = True, names: list[str] | None = None,
                  include_incomplete: bool = False) -> tuple[dict, list[str]]:
@@ -386,6 +415,7 @@ def write_report(metrics: list[SessionMetrics], out_dir: Path, *, compare: bool 
                         + (", …" if len(left_out) > 5 else "") + ")"
                         + (": included in the averages (--include-incomplete)" if include_incomplete
                            else ": listed, left out of the averages (--include-incomplete counts them)"))
+    warnings += revision_warnings(rows)
     summary = summarize(used)
     eff = effects(used)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n")

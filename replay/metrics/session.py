@@ -56,6 +56,10 @@ class SessionMetrics:
     # the whole recorded configuration, flattened (``section.key`` → value): what makes two
     # sessions the same experiment (replay.metrics.report.name_groups)
     config: dict = field(default_factory=dict)
+    # the code that made the log (versions' vslam-explore.revision), and for a derived log the
+    # code that recorded its source; None where the log does not say
+    revision: str | None = None
+    source_revision: str | None = None
     final_map: OccupancyGrid | None = None
     ground_truth: OccupancyGrid | None = None
     T_world_map: np.ndarray | None = None
@@ -156,6 +160,9 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
         m.done = result.get("done") == "true"
         m.ended_s = float(result["duration_s"]) if "duration_s" in result else log.duration_s
         m.config = _flat_config(meta.get("config", {}).get("toml"))
+        from replay.log.metadata import REVISION
+        m.revision = meta.get("versions", {}).get(REVISION)
+        m.source_revision = meta.get("source_versions", {}).get(REVISION)
         if "replay" in meta:  # the depth a replay consumed is part of what ran
             m.config["replay.depth"] = meta["replay"].get("depth", "sensor")
         last_map = None

@@ -31,7 +31,7 @@ RGB, DEPTH = "/camera/color/image_raw", "/camera/depth/image_raw"
 GT_POSE = "/ground_truth/pose"
 PREDICTED = "/camera/depth/predicted"  # monocular sessions: the network depth SLAM consumed
 COPIED = ("/tf_static", "/ground_truth/map", "/ground_truth/pose", "/camera/color/camera_info", "/cmd_vel")
-COPIED_METADATA = ("session", "scene", "seeds", "ground_truth", "versions", "source")
+COPIED_METADATA = ("session", "scene", "seeds", "ground_truth", "source")
 
 
 class ReplayError(VslamError):
@@ -264,6 +264,11 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
                     writer.add_metadata(name, meta[name])
             if "result" in meta:  # how the recorded session ended (its coverage is not this log's)
                 writer.add_metadata("source_result", meta["result"])
+            # the code that made this log, and the code that recorded its source
+            from replay.log.metadata import package_versions
+            writer.add_metadata("versions", package_versions())
+            if "versions" in meta:
+                writer.add_metadata("source_versions", meta["versions"])
             new_tree = dict(tree)
             new_tree["slam"] = to_dict(slam_cfg)
             new_tree["recorder"] = dict(tree.get("recorder", {}), localisation=loc)

@@ -221,7 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     sc = sub.add_parser("scenes", help="list and show procedural scenes")
     scs = sc.add_subparsers(dest="scenes_command", required=True, parser_class=_Parser)
     ls = scs.add_parser("list", help="the scenes of a suite")
-    ls.add_argument("suite", help="a suite of datasets/suites/, e.g. bench31")
+    ls.add_argument("suite", help="a suite of recorder/sim/suite_data/, e.g. bench31")
     ls.add_argument("--json", action="store_true", help="print a JSON list")
     ls.set_defaults(func=_cmd_scenes_list)
     sh = scs.add_parser("show", help="write the ground-truth map and camera frames of a scene as PNG")

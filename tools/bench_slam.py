@@ -33,7 +33,7 @@ from replay.grid import FREE, OCCUPIED, OccupancyGrid
 from replay.slam import Slam, SlamConfig
 from replay.slam.odometry import make_rgbd
 
-# bench31 members of about 40, 90 and 140 m² (datasets/suites/bench31.json)
+# bench31 members of about 40, 90 and 140 m² (recorder/sim/suite_data/bench31.json)
 SCENES = ["bench31/08", "bench31/22", "bench31/26"]
 STEP_M = 0.025                 # forward per frame (0.25 m/s at 10 Hz)
 STEP_YAW = math.radians(3.0)   # turn per frame (30°/s at 10 Hz)

@@ -1,4 +1,4 @@
-"""Scene suites (data in ``datasets/suites/*.json``) and scene ids.
+"""Scene suites (package data in ``recorder/sim/suite_data/*.json``) and scene ids.
 
 A scene id is ``SUITE/NN`` (member NN of a suite, from 01) or ``apartment:SEED:AREA``
 (any generated scene).  A suite is data: a list of seeds and areas.
@@ -20,11 +20,12 @@ DEFAULT_SCENE = "bench31/03"
 
 
 def suites_dir() -> Path:
-    """Folder holding suite files: ``$VSLAM_SUITES`` or the repository's ``datasets/suites``."""
+    """Folder holding suite files: ``$VSLAM_SUITES``, or the package's own ``suite_data``
+    (shipped in the wheel as package data, so an installed package finds its suites)."""
     env = os.environ.get("VSLAM_SUITES")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parents[2] / "datasets" / "suites"
+    return Path(__file__).resolve().parent / "suite_data"
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from recorder.agent.actions import Action
 from recorder.agent.bump import BumpDetector
 from recorder.agent.config import ExploreConfig, FollowerConfig, PlannerConfig
@@ -228,46 +226,19 @@ class Explorer:
     def _keep_current(self, ranked: list[ScoredFrontier], scored: list[ScoredFrontier],
                       pose) -> list[ScoredFrontier]:
         """Hysteresis: the frontier of the current goal stays first unless another is cheaper by
-        ``goal_switch_margin``, so that two near-equal goals do not swap on map noise; and while
-        the robot turns in place toward it, it stays first whatever the others cost.  Turning
-        changes every frontier's turn term by up to 30° a second (``orient``: 5 cost units), so
-        a goal behind the robot becomes the cheapest halfway through a turn toward another, and
-        the robot turned back (large bench31 flats, oracle: ~8 % of the session in turns
-        reversed within a second)."""
+        ``goal_switch_margin``, so that two near-equal goals do not swap on map noise."""
         if self.goal is None or not ranked:
             return ranked
-        cur = self._current_frontier(scored)
-        if cur is None:
+        near = [s for s in scored if math.dist(s.frontier.centroid, self.goal) < self.cfg.progress_radius]
+        if not near:
             return ranked
+        cur = min(near, key=lambda s: math.dist(s.frontier.centroid, self.goal))
         cost = cur.cost
         if cost is None:  # not evaluated (branch and bound): cost it now
             cost = self._path_cost(cur.frontier, pose)
-        if cost == math.inf:
-            return ranked
-        if not self.follower.turning and ranked[0].cost < cost - self.cfg.goal_switch_margin:
+        if cost == math.inf or ranked[0].cost < cost - self.cfg.goal_switch_margin:
             return ranked
         return [cur] + [s for s in ranked if s is not cur]
-
-    def _current_frontier(self, scored: list[ScoredFrontier]) -> ScoredFrontier | None:
-        """The frontier the current goal was taken from: its centroid moved less than
-        ``progress_radius``, or (the frontier grew as the robot turned) one of its cells lies
-        that close to the goal."""
-        r = self.cfg.progress_radius
-        near = [s for s in scored if math.dist(s.frontier.centroid, self.goal) < r]
-        if near:
-            return min(near, key=lambda s: math.dist(s.frontier.centroid, self.goal))
-        g = self.frontier_map
-        best, best_d = None, r
-        for s in scored:
-            cells = np.asarray(s.frontier.cells, dtype=float).reshape(-1, 2)
-            if not len(cells):
-                continue
-            xs = g.origin[0] + (cells[:, 1] + 0.5) * g.resolution
-            ys = g.origin[1] + (cells[:, 0] + 0.5) * g.resolution
-            d = float(np.min(np.hypot(xs - self.goal[0], ys - self.goal[1])))
-            if d < best_d:
-                best, best_d = s, d
-        return best
 
     def _stall(self, found: list[Frontier], t: float) -> None:
         """No frontier can be reached from where the robot stands.  It may be transient (a fresh

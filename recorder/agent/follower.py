@@ -69,11 +69,6 @@ class PathFollower:
             self.mode = "follow"
 
     @property
-    def turning(self) -> bool:
-        """A turn in place toward a path point is under way (follow mode)."""
-        return self._turn_to is not None and self.mode == "follow"
-
-    @property
     def refreshing(self) -> bool:
         return self._refresh_until is not None
 

@@ -201,3 +201,22 @@ def test_fast_encoders_write_the_typestores_bytes(seed: int) -> None:
         fid = frame()
         ref = bytes(typestore().serialize_cdr(to_ros(value, msgtype, stamp, fid), msgtype))
         assert fast_cdr(value, msgtype, stamp, fid) == ref, msgtype
+
+
+def test_every_topic_a_session_writes_is_in_the_topic_table_with_its_type_and_frame(recorded_log):
+    """The topic table (replay.log.types.TOPICS) is the log's schema: a recorded session
+    writes no topic outside it, each with the table's type, and every stamped message in
+    the table's frame (the ground truth in ``world``, SLAM's outputs in ``map``)."""
+    from replay.log import LogReader
+    from replay.log.types import TOPICS
+    with LogReader(recorded_log) as r:
+        assert set(r.topics) <= set(TOPICS), set(r.topics) - set(TOPICS)
+        for topic, info in r.topics.items():
+            assert info.msgtype == TOPICS[topic].msgtype, topic
+        seen = set()
+        for m in r.messages(decode="ros"):
+            header = getattr(m.value, "header", None)
+            if header is not None and TOPICS[m.topic].frame_id:
+                assert header.frame_id == TOPICS[m.topic].frame_id, (m.topic, header.frame_id)
+                seen.add(m.topic)
+    assert {"/ground_truth/pose", "/ground_truth/map", "/slam/odom", "/camera/color/image_raw"} <= seen

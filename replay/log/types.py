@@ -92,8 +92,9 @@ TOPICS: dict[str, TopicSpec] = {
     # the follower's mode when it changes: look_around, follow, recovery (SLAM lost), refresh
     "/explore/mode": TopicSpec(STRING),
     "/plan": TopicSpec(PATH, "map"),
-    "/ground_truth/pose": TopicSpec(POSE_STAMPED, "map"),
-    "/ground_truth/map": TopicSpec(OCCUPANCY_GRID, "map", latched=True),
+    # the ground truth lives in the simulator's frame; /tf_static's world → map is the start pose
+    "/ground_truth/pose": TopicSpec(POSE_STAMPED, "world"),
+    "/ground_truth/map": TopicSpec(OCCUPANCY_GRID, "world", latched=True),
 }
 
 # The offered_qos_profiles channel metadata rosbag2 writes (Humble's YAML form):

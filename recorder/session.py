@@ -26,7 +26,6 @@ from recorder.sim.suites import load_scene
 from recorder.sim.world import World, world_from_config
 from replay.errors import VslamError
 from replay.geometry import base_to_camera_optical, se2_to_matrix
-from replay.grid import OccupancyGrid
 from replay.metrics.coverage import coverage_rel
 
 NS = 1_000_000_000
@@ -242,7 +241,7 @@ class Session:
             if writer is not None:
                 try:  # keep what was recorded as a complete file where the disk allows
                     writer.close()
-                except Exception:
+                except Exception:  # noqa: BLE001  (any failure: the file is closed torn, not lost)
                     writer.abort()
             raise
         finally:

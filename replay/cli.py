@@ -9,6 +9,7 @@ libraries (torch, open3d) belong inside the command's function.
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import sys
 import warnings
@@ -41,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _one_line_warnings() -> None:
     """Warnings (an unfinished log, ...) as one line on stderr, no source line."""
-    def show(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001
+    def show(message, category, filename, lineno, file=None, line=None):
         print(f"{PROG}: warning: {message}", file=sys.stderr)
     warnings.showwarning = show
 

@@ -208,7 +208,7 @@ def test_explorer_with_nothing_to_explore_stays():
 def test_bump_mark_appears_and_persists_across_map_updates():
     ex = Explorer(variant_explore("bump"), follower=FollowerConfig(look_around=False))
     pose = (1.0, 0.6, 0.0)
-    t, acts = 0.0, []
+    acts = []
     for k in range(15):  # the map is replaced every step, the robot never moves
         acts.append(ex.step(corridor_map(), pose, True, round(k * DT, 6)))
     assert acts[0] == Action.FORWARD

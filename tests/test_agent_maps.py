@@ -12,7 +12,7 @@ from recorder.agent.frontiers import find_frontiers, frontier_cells, frontier_co
 from recorder.agent.mapproc import expand, grow_obstacles, inflate, max_pool, stamp_occupied
 from replay.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 
-U, F, O = UNKNOWN, FREE, OCCUPIED
+U, F, X = UNKNOWN, FREE, OCCUPIED
 
 
 def grid(rows, res=0.1) -> OccupancyGrid:
@@ -20,11 +20,11 @@ def grid(rows, res=0.1) -> OccupancyGrid:
 
 
 def test_max_pool_keeps_the_largest_in_order_unknown_free_occupied():
-    g = grid([[U, U, U, F, O, U],
+    g = grid([[U, U, U, F, X, U],
               [U, U, F, F, F, F]], res=0.05)
     p = max_pool(g)
     assert p.resolution == pytest.approx(0.1)
-    assert p.data.tolist() == [[U, F, O]]
+    assert p.data.tolist() == [[U, F, X]]
 
 
 def test_max_pool_pads_odd_edges_with_unknown():
@@ -35,19 +35,19 @@ def test_max_pool_pads_odd_edges_with_unknown():
 def test_grow_obstacles_marks_all_eight_neighbours_occupied_including_unknown():
     d = np.full((5, 5), F, np.int8)
     d[0, 0] = U
-    d[2, 2] = O
+    d[2, 2] = X
     g = grow_obstacles(grid(d))
-    assert (g.data[1:4, 1:4] == O).all()
-    assert (g.data == O).sum() == 9
+    assert (g.data[1:4, 1:4] == X).all()
+    assert (g.data == X).sum() == 9
     assert g.data[0, 0] == U
 
 
 def test_expand_is_max_pool_then_grow_by_one_cell():
     d = np.full((8, 8), F, np.int8)
-    d[3, 3] = O  # one 5 cm obstacle → one 10 cm cell at (1,1) → 3×3 block
+    d[3, 3] = X  # one 5 cm obstacle → one 10 cm cell at (1,1) → 3×3 block
     e = expand(grid(d, res=0.05))
     assert e.shape == (4, 4) and e.resolution == pytest.approx(0.1)
-    assert (e.data[0:3, 0:3] == O).all() and (e.data == O).sum() == 9
+    assert (e.data[0:3, 0:3] == X).all() and (e.data == X).sum() == 9
 
 
 def test_inflation_covers_cells_within_the_radius():
@@ -61,16 +61,16 @@ def test_inflation_covers_cells_within_the_radius():
 
 def test_stamp_sets_the_cell_holding_a_point_occupied_and_ignores_outside():
     g = stamp_occupied(grid(np.zeros((4, 4), np.int8)), [(0.25, 0.15), (9.0, 9.0)])
-    assert g.data[1, 2] == O and (g.data == O).sum() == 1
+    assert g.data[1, 2] == X and (g.data == X).sum() == 1
 
 
 def _room_with_gaps():
     """6×10 free room (rows 1..6, cols 1..10) with two unknown openings in its walls."""
     d = np.full((8, 14), U, np.int8)
-    d[0, 0:12] = O
-    d[7, 0:12] = O
-    d[:, 0] = O
-    d[:, 11] = O
+    d[0, 0:12] = X
+    d[7, 0:12] = X
+    d[:, 0] = X
+    d[:, 11] = X
     d[1:7, 1:11] = F
     d[0, 3:6] = U        # opening of 3 cells in the bottom wall (row 0)
     d[2:7, 11] = U       # opening of 5 cells in the right wall (col 11)
@@ -98,7 +98,7 @@ def test_min_frontier_size_drops_short_frontiers():
 
 def test_frontiers_behind_walls_are_not_reachable():
     d = np.full((5, 9), F, np.int8)
-    d[:, 4] = O
+    d[:, 4] = X
     d[2, 8] = U          # a frontier only in the right half
     d[2, 0] = U          # and one in the left half
     fs = find_frontiers(grid(d), (0.15, 0.25))
@@ -119,8 +119,8 @@ def test_robot_in_unknown_cell_starts_from_the_nearest_free_cell():
 def _ahead_behind():
     """Robot in the middle of a corridor; equal frontiers 1 m ahead (+x) and 1 m behind."""
     d = np.full((5, 23), F, np.int8)
-    d[0, :] = O
-    d[4, :] = O
+    d[0, :] = X
+    d[4, :] = X
     d[1:4, 0] = U
     d[1:4, 22] = U
     return grid(d)

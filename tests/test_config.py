@@ -6,7 +6,7 @@ import dataclasses
 
 import pytest
 
-from recorder.config import MONO_DEFAULTS, VARIANTS, Config, config_from_toml, config_to_toml, make_config
+from recorder.config import MONO_DEFAULTS, VARIANTS, config_from_toml, config_to_toml, make_config
 from replay.config import ConfigError, to_dict
 
 

@@ -89,7 +89,7 @@ def _write_driver_bag(path: Path, kind: str, frames, cam, *, color: str, depth: 
                       depth_period_ns: int | None = None, jitter_ns: int = 0, seed: int = 0) -> None:
     rng = random.Random(seed)
     with BagWriter(path, kind) as w:
-        for i, (t, rgb, d, M) in enumerate(frames):
+        for t, rgb, d, M in frames:
             tc = t + (rng.randint(-jitter_ns, jitter_ns) if jitter_ns else 0)
             if color == "bgr8":
                 w.image("/camera/color/image_raw", tc, rgb[:, :, ::-1], "bgr8")
@@ -146,7 +146,7 @@ def test_jpeg_colour_and_compressed_depth_decode(recorded_log, tmp_path, capsys,
     assert "no true pose" in text
     got = _read(out)
     assert len(got) == 12
-    for (t, rgb, d, _), t2 in zip(frames, sorted(got)):
+    for (_, rgb, d, _), t2 in zip(frames, sorted(got)):
         assert np.abs(got[t2][RGB].astype(int) - rgb).mean() < 3   # JPEG at quality 95
         mine = got[t2][DEPTH]
         if depth == "compressedDepth":   # lossless PNG of the millimetres
@@ -199,7 +199,7 @@ def test_rates_and_jitter_pair_as_tums_associate_does(recorded_log, tmp_path, ca
     assert res["unpaired_rgb"] == 40 - len(ref) and res["unpaired_depth"] == 60 - len(ref)
     got = _read(out)
     assert sorted(got) == [x - ref[0][0] for x, _ in ref]
-    for (x, y), t in zip(ref, sorted(got)):  # the depth paired is the reference's
+    for (_, y), t in zip(ref, sorted(got)):  # the depth paired is the reference's
         assert np.array_equal(got[t][DEPTH], frames[dep_t.index(y) % len(frames)][2], equal_nan=True)
 
 
@@ -211,7 +211,7 @@ def test_a_tf_only_ground_truth_is_read_from_its_child_frame(recorded_log, tmp_p
     code, text, err = _import(capsys, bag, "-o", out, "--gt", "tf:robot")
     assert code == 0, err
     got = _read(out)
-    for (t, _, _, M), t2 in zip(frames, sorted(got)):
+    for (_, _, _, M), t2 in zip(frames, sorted(got)):
         assert np.abs(got[t2][GT].matrix - M).max() < 1e-9
     with LogReader(out) as r:
         assert r.metadata()["source"]["ground_truth"] == "/tf child robot"
@@ -310,7 +310,7 @@ def test_bad_bags_are_one_clear_error(recorded_log, tmp_path, capsys):
     err = _fails(capsys, bags, bags / "ok.bag", "--rgb", "/camera/rgb/image_color")
     assert "no topic /camera/rgb/image_color" in err and "/camera/color/image_raw" in err
     with BagWriter(bags / "yuv.bag", "ros1") as w:
-        for t, rgb, d, _ in frames:
+        for t, rgb, _, _ in frames:
             w.image("/camera/color/image_raw", t, rgb, "rgb8")
             w.camera_info("/camera/color/camera_info", t, cam)
             w.image("/camera/depth/image_raw", t, rgb[:, :, :2].copy(), "yuv422")

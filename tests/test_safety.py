@@ -63,7 +63,8 @@ def _cases(log: Path, folder: Path, dataset: Path, checkpoint: Path) -> list[tup
     cfg = folder / "config.toml"
     cfg.write_text('[recorder]\nduration = 1.0\n')
     return [
-        ("session -o its --config", ["record", "session", "--scene", "bench31/03", "--config", str(cfg), "-o", str(cfg)]),
+        ("session -o its --config",
+         ["record", "session", "--scene", "bench31/03", "--config", str(cfg), "-o", str(cfg)]),
         ("slam -o its log", ["replay", "slam", str(log), "-o", str(log)]),
         ("slam -o a link to its log", ["replay", "slam", str(log), "-o", str(folder / "link.mcap")]),
         ("recover -o its log", ["replay", "recover", str(log), "-o", str(log)]),

@@ -204,7 +204,7 @@ def test_docs_table_lists_every_slam_parameter():
     from pathlib import Path
 
     text = (Path(__file__).resolve().parents[1] / "docs" / "slam.md").read_text()
-    for key, _, default, _ in describe(SlamConfig):
+    for key, _, _, _ in describe(SlamConfig):
         assert f"| `{key}` |" in text, f"docs/slam.md lacks {key}"
 
 

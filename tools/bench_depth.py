@@ -27,10 +27,10 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from depth_logs import record_walk  # noqa: E402
-from replay.depth import ModelConfig, PairDataset, build_model, write_dataset  # noqa: E402
-from replay.depth.infer import DepthSource  # noqa: E402
-from replay.depth.train import train_step  # noqa: E402
+from depth_logs import record_walk
+from replay.depth import ModelConfig, PairDataset, build_model, write_dataset
+from replay.depth.infer import DepthSource
+from replay.depth.train import train_step
 
 
 def main(argv: list[str] | None = None) -> int:

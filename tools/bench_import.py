@@ -118,10 +118,12 @@ def main() -> int:
         tr = statistics.median(reads)
         tis = {c: statistics.median(v) for c, v in imports.items()}
         ti = tis["zstd"]
-        print(f"read+deserialise (rosbags): {tr:.2f} s median of {args.repeats} ({', '.join(f'{x:.2f}' for x in reads)})")
+        print(f"read+deserialise (rosbags): {tr:.2f} s median of {args.repeats} "
+              f"({', '.join(f'{x:.2f}' for x in reads)})")
         for c, v in imports.items():
             print(f"import --compression {c}: {tis[c]:.2f} s median ({', '.join(f'{x:.2f}' for x in v)}); "
-                  f"{n / tis[c]:.1f} frames/s; import/read {tis[c] / tr:.2f}" + (" (goal <= 1.5)" if c == "zstd" else ""))
+                  f"{n / tis[c]:.1f} frames/s; import/read {tis[c] / tr:.2f}"
+                  + (" (goal <= 1.5)" if c == "zstd" else ""))
         bag.unlink()
         short_s, long_s = (float(x) for x in args.rss.split(","))
         rss = []

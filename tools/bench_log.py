@@ -4,7 +4,8 @@ Writes and reads 10 Hz RGB (uint8) + depth (float32) streams at 160×120 and
 320×240 through LogWriter/LogReader and through a plain mcap Writer/reader
 doing the same job by hand (rosbags CDR, zstd, 1 MiB chunks), interleaved in one
 run. LogReader checks every chunk's CRC; the plain reader by default does not,
-so a second read ratio compares against plain with CRC checks on. Prints write and read throughput ratios (ours / plain), MB of log per
+so a second read ratio compares against plain with CRC checks on. Prints write and read
+throughput ratios (ours / plain), MB of log per
 minute of session, and the reader's peak RSS (measured in a child process) for
 a short and a 10× longer log.
 
@@ -96,7 +97,7 @@ def read_ours(path: Path) -> int:
 def read_plain(path: Path, validate_crcs: bool = False) -> int:
     store, n = typestore(), 0
     with open(path, "rb") as f:
-        for _, ch, msg in make_reader(f, validate_crcs=validate_crcs).iter_messages(topics=[RGB, DEPTH]):
+        for _, _ch, msg in make_reader(f, validate_crcs=validate_crcs).iter_messages(topics=[RGB, DEPTH]):
             img = store.deserialize_cdr(msg.data, IMAGE)
             dt = np.uint8 if img.encoding == "rgb8" else np.float32
             n += np.frombuffer(img.data.tobytes(), dt).reshape(img.height, img.width, -1).size

@@ -25,10 +25,10 @@ from scipy.sparse.csgraph import dijkstra
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from recorder.agent.config import PlannerConfig  # noqa: E402
-from recorder.agent.frontiers import find_frontiers  # noqa: E402
-from recorder.agent.planner import AStar, PlanningMap, ThetaStar  # noqa: E402
-from replay.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid  # noqa: E402
+from recorder.agent.config import PlannerConfig
+from recorder.agent.frontiers import find_frontiers
+from recorder.agent.planner import AStar, PlanningMap, ThetaStar
+from replay.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 
 SIDE = 15.8  # m: 15.8² ≈ 250 m²
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from recorder.config import make_config
 from recorder.session import Session
-from odom_timer import OdomTimer  # noqa: E402  (tools/ is on sys.path when run as a script)
+from odom_timer import OdomTimer
 
 
 def run(scene: str, width: int, duration: float, log: bool, out: Path | None, timer: OdomTimer):

@@ -33,7 +33,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from odom_timer import OdomTimer  # noqa: E402  (tools/ is on sys.path when run as a script)
+from odom_timer import OdomTimer
 
 RGB, DEPTH = "/camera/color/image_raw", "/camera/depth/image_raw"
 

@@ -83,7 +83,7 @@ def loop_trajectory(spec, gt: OccupancyGrid, min_s: float = 60.0) -> list[tuple[
     _, hd, sign, a, b = best
     poses = [(x0, y0, yaw0)]
     yaw = yaw0
-    for k in range(120):           # look-around, like the follower at the start
+    for _ in range(120):           # look-around, like the follower at the start
         yaw = wrap_angle(yaw + STEP_YAW)
         poses.append((x0, y0, yaw))
     x, y = x0, y0
@@ -93,7 +93,7 @@ def loop_trajectory(spec, gt: OccupancyGrid, min_s: float = 60.0) -> list[tuple[
         yaw = hd
         for side in (a, b, a, b):
             n = int(round(side / STEP_M))
-            for i in range(n):
+            for _ in range(n):
                 x, y = x + math.cos(yaw) * STEP_M, y + math.sin(yaw) * STEP_M
                 poses.append((x, y, yaw))
             for yy in _turn(yaw, wrap_angle(yaw + sign * math.pi / 2)):

@@ -35,7 +35,7 @@ from pathlib import Path
 
 os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
 
-from recorder.sweep import make_jobs, run_sweep  # noqa: E402
+from recorder.sweep import make_jobs, run_sweep
 
 
 def direct(jobs, out: Path) -> float:

@@ -19,8 +19,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from replay.geometry import se2_to_matrix
-from replay.camera import PinholeCamera  # noqa: E402
-from replay.log import LogWriter, Pose  # noqa: E402
+from replay.camera import PinholeCamera
+from replay.log import LogWriter, Pose
 
 
 def record_walk(scene_id: str, path: Path, frames: int = 400, seed: int = 0,

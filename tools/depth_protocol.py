@@ -31,8 +31,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from replay.depth import ModelConfig, TrainConfig, evaluate_depth, read_info, train_depth, write_dataset  # noqa: E402
-from replay.depth.config import LOSS_NAMES  # noqa: E402
+from replay.depth import ModelConfig, TrainConfig, evaluate_depth, read_info, train_depth, write_dataset
+from replay.depth.config import LOSS_NAMES
 
 HELDOUT = ("bench31/03", "bench31/08", "bench31/13", "bench31/18", "bench31/23", "bench31/28")
 

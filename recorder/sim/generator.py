@@ -37,9 +37,11 @@ FURNITURE = {
 
 PALETTE = {
     "wood": [((150, 105, 60), (110, 70, 40)), ((190, 150, 100), (150, 110, 70)), ((120, 80, 50), (80, 50, 30))],
-    "tiles": [((210, 210, 200), (150, 150, 140)), ((180, 190, 200), (120, 130, 140)), ((200, 180, 160), (140, 120, 100))],
+    "tiles": [((210, 210, 200), (150, 150, 140)), ((180, 190, 200), (120, 130, 140)),
+              ((200, 180, 160), (140, 120, 100))],
     "carpet": [((120, 90, 80), (90, 60, 50)), ((90, 100, 120), (60, 70, 90)), ((150, 140, 110), (110, 100, 80))],
-    "wallpaper": [((220, 210, 180), (160, 140, 110)), ((190, 205, 215), (120, 140, 160)), ((215, 190, 190), (160, 120, 120)),
+    "wallpaper": [((220, 210, 180), (160, 140, 110)), ((190, 205, 215), (120, 140, 160)),
+                  ((215, 190, 190), (160, 120, 120)),
                   ((200, 215, 190), (130, 150, 120))],
     "plaster": [((225, 220, 210), (200, 195, 185)), ((210, 215, 220), (185, 190, 195))],
     "plain": [((235, 235, 230), (235, 235, 230)), ((200, 210, 200), (200, 210, 200))],
@@ -231,7 +233,7 @@ def _layout_corridor(b: _Builder) -> tuple[float, float, list[_Rect], list[_Rect
             b.door("x", door_y, pos, dw)
             rooms.append(_Rect(x0, ya, x1, yb, [(pos, door_y)]))
         # a few rooms also open onto their neighbour, as real flats do
-        for i, x in enumerate(xs[1:-1]):
+        for _i, x in enumerate(xs[1:-1]):
             if rng.random() < 0.3:
                 dw = b.door_width()
                 margin = 0.35 + dw / 2
@@ -390,7 +392,8 @@ def _skin_room(b: _Builder, r: _Rect, material: str) -> None:
     W, H = b.bounds
     sides = []
     for axis, edge, sign, lo, hi, outer in (("x", r.y0, 1, r.x0, r.x1, (0.0, H)), ("x", r.y1, -1, r.x0, r.x1, (0.0, H)),
-                                            ("y", r.x0, 1, r.y0, r.y1, (0.0, W)), ("y", r.x1, -1, r.y0, r.y1, (0.0, W))):
+                                            ("y", r.x0, 1, r.y0, r.y1, (0.0, W)),
+                                            ("y", r.x1, -1, r.y0, r.y1, (0.0, W))):
         sides.append((axis, edge + sign * off(edge, outer), edge, lo, hi))
     for axis, fixed, edge, lo, hi in sides:
         gaps = sorted((d.x if axis == "x" else d.y, d.width) for d in b.doors

@@ -203,7 +203,7 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
             raise DepthError(f"{p}: not a torch checkpoint: it does not unpickle ({_first_line(err)})") from err
         raise DepthError(f"{p}: refused: the file holds pickled objects beyond tensors and plain values "
                          f"(torch.load weights_only=True); only load checkpoints written by train-depth") from err
-    except Exception as err:  # noqa: BLE001  whatever a damaged file makes torch's reader raise
+    except Exception as err:
         raise DepthError(f"{p}: not a torch checkpoint: it does not load ({_first_line(err)})") from err
     return check_contents(p, ckpt)
 

@@ -139,7 +139,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     size = _size(args.size)
     if args.init is not None:
         if size is not None or args.width_mult != 1.0 or args.no_coords:
-            raise DepthError("--size, --width-mult and --no-coords apply to pretraining; fine-tuning keeps the --init network")
+            raise DepthError("--size, --width-mult and --no-coords apply to pretraining; fine-tuning keeps the "
+                             "--init network")
     else:
         stats = read_info(args.data)["splits"]["train"].get("stats", {}).get("rgb", {})
         h, w = size or (128, 160)

@@ -297,8 +297,12 @@ def write_dataset(inputs: Sequence[str | os.PathLike[str]], out: str | os.PathLi
         all_stats = _Stats()
         for w in writers.values():
             s = w.stats
-            all_stats.rgb_sum += s.rgb_sum; all_stats.rgb_sq += s.rgb_sq; all_stats.rgb_n += s.rgb_n
-            all_stats.d_sum += s.d_sum; all_stats.d_sq += s.d_sq; all_stats.d_n += s.d_n
+            all_stats.rgb_sum += s.rgb_sum
+            all_stats.rgb_sq += s.rgb_sq
+            all_stats.rgb_n += s.rgb_n
+            all_stats.d_sum += s.d_sum
+            all_stats.d_sq += s.d_sq
+            all_stats.d_n += s.d_n
             all_stats.d_total += s.d_total
             all_stats.d_min, all_stats.d_max = min(all_stats.d_min, s.d_min), max(all_stats.d_max, s.d_max)
         splits = {s: {"scenes": sorted(sc for sc, sp in split_of.items() if sp == s), "pairs": writers[s].pairs,

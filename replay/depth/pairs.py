@@ -83,7 +83,7 @@ def describe_log(path: Path) -> LogSource:
     if not scene and meta.get("source", {}).get("name"):   # an imported recording: its source names it
         scene = meta["source"]["name"]
     if not scene:
-        warnings.warn(f"{path}: no scene id in its metadata; using the file name as the scene")
+        warnings.warn(f"{path}: no scene id in its metadata; using the file name as the scene", stacklevel=2)
         scene = path.stem
     parts = [sess.get(k) for k in ("variant", "mode", "seed") if sess.get(k) not in (None, "")]
     session = "/".join([str(scene), *map(str, parts)]) if parts else path.stem

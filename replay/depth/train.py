@@ -97,7 +97,8 @@ def _check_evaluable(ds: PairDataset, data: str | os.PathLike[str], min_depth: f
                          f"[{min_depth:g}, {max_depth:g}] m, so no metric can be computed")
 
 
-def train_depth(data: str | os.PathLike[str], out: str | os.PathLike[str], *, init: str | os.PathLike[str] | None = None,
+def train_depth(data: str | os.PathLike[str], out: str | os.PathLike[str], *,
+                init: str | os.PathLike[str] | None = None,
                 cfg: TrainConfig | None = None, model_cfg: ModelConfig | None = None, force: bool = False,
                 progress: bool = True, plot: bool = True, max_pairs: int | None = None) -> TrainResult:
     """Pretrain (or, with ``init``, fine-tune) the network on a dataset's train split.

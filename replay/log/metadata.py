@@ -127,7 +127,7 @@ def rosbag2_metadata(topics: list[tuple[str, str, int]], start_ns: int, end_ns: 
     for topic, msgtype, n in topics:
         spec = T.TOPICS.get(topic)
         qos = T.qos_profiles(bool(spec and spec.latched))
-        lines += [f"  - topic_metadata:", f"      name: {json.dumps(topic)}",
+        lines += ["  - topic_metadata:", f"      name: {json.dumps(topic)}",
                   f"      type: {json.dumps(msgtype)}", "      serialization_format: cdr",
                   f"      offered_qos_profiles: {json.dumps(qos)}",
                   f"    message_count: {n}"]

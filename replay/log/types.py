@@ -74,7 +74,7 @@ STRING = "std_msgs/msg/String"
 
 CAMERA_FRAME = "camera_color_optical_frame"
 
-# The topic table of DESIGN.md "The log".
+# The topic table: the log's schema (docs/design.md, "The log contract").
 TOPICS: dict[str, TopicSpec] = {
     "/camera/color/image_raw": TopicSpec(IMAGE, CAMERA_FRAME),
     "/camera/depth/image_raw": TopicSpec(IMAGE, CAMERA_FRAME),

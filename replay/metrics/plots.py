@@ -16,15 +16,15 @@ from typing import Sequence
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
-from replay.grid import FREE, OCCUPIED, OccupancyGrid  # noqa: E402
-from replay.metrics.align import resample_to  # noqa: E402
-from replay.metrics.coverage import CHECKPOINTS_S  # noqa: E402
+from replay.grid import FREE, OCCUPIED, OccupancyGrid
+from replay.metrics.align import resample_to
+from replay.metrics.coverage import CHECKPOINTS_S
 
 # deterministic PNG bytes: no software/version chunk (Agg writes no date)
 _PNG_META = {"Software": None}

@@ -1,6 +1,6 @@
 """Aggregate session metrics into the paper's table and figures.
 
-Definitions (DESIGN.md "The method", paper section "Experimental setup"):
+Definitions (the paper's section "Experimental setup"; README "The paper's experiment"):
     losses         tracking-loss events of one run over the whole suite, averaged over repeats
     finished       scenes that reached 95 % relative coverage in one run, averaged over repeats
     finish_time_s  mean over sessions of the time to 95 %; an unfinished session counts
@@ -44,7 +44,8 @@ def session_row(m: SessionMetrics, name: str | None = None) -> dict:
            "planned_s": m.planned_s if m.planned_s == m.planned_s else round(m.duration_s, 6),
            "gt_known_m2": None if m.gt_known_m2 != m.gt_known_m2 else round(m.gt_known_m2, 6),
            "finished": m.finished,
-           "finish_time_s": m.finish_time_s, "losses": m.losses, "path_length_m": round(m.path_length_m, 6), "bumps": m.bumps,
+           "finish_time_s": m.finish_time_s, "losses": m.losses, "path_length_m": round(m.path_length_m, 6),
+           "bumps": m.bumps,
            "localisation": m.localisation, "end_reason": m.end_reason,
            "reachable_left": m.reachable_left, "walled_off_reachable": m.walled_off_reachable,
            "revision": m.revision, "source_revision": m.source_revision}
@@ -155,7 +156,7 @@ def effects(rows: list[dict], n_boot: int = 1000, seed: int = 0) -> list[dict]:
                 continue
             n = len(scenes)
 
-            def diff(sel_a, sel_b):
+            def diff(sel_a, sel_b, n=n):
                 sa, sb = _effect_stats(sel_a, n), _effect_stats(sel_b, n)
                 return {k: sb[k] - sa[k] for k in EFFECT_METRICS}
 
@@ -186,7 +187,8 @@ def effects_markdown(eff: list[dict]) -> str:
     """The effects as a table: difference [95 % interval], variant minus the one before."""
     if not eff:
         return ""
-    lines = ["| step | mode | localisation | scenes | Δ C_rel large 240 s | Δ finished | Δ finish time (s) | Δ losses |",
+    lines = ["| step | mode | localisation | scenes | Δ C_rel large 240 s | Δ finished | Δ finish time (s) "
+             "| Δ losses |",
              "|---|---|---|---:|---:|---:|---:|---:|"]
 
     def cell(e, k, scale=1.0, unit=""):
@@ -210,7 +212,7 @@ def table_markdown(summary: dict, with_paper: bool = True) -> str:
     """The paper's Table 1: variant × tracking losses, finished scenes, average finish time."""
     lines = ["| Variant | Tracking losses | Finished scenes | Avg. finish time (s) | Sessions |",
              "|---|---:|---:|---:|---:|"]
-    for key, e in summary.items():
+    for e in summary.values():
         v = e["variant"]
         extra = e["group"][len(v):] if e["group"].startswith(v) else f" {e['group']}"
         name = PAPER_NAMES.get(v, v) + extra + (f" ({e['mode']})" if e["mode"] != "rgbd" else "")

@@ -62,9 +62,10 @@ def estimate_floor(depths: Iterable[np.ndarray], camera: PinholeCamera, *, range
 
     The camera rides a level robot, so the floor is the same plane in every frame's camera
     coordinates: the frames' points are pooled, the vertical is the direction (within
-    ``max_tilt_deg`` of the optical frame's −y) along which their heights pile up most, and the points' heights along it are histogrammed; and the floor is the lowest level holding ``min_share`` of them: a table
-    top may fill more of the view, but nothing lies below the floor.  Returns None when
-    no level does.  Deterministic (a fixed RANSAC seed).
+    ``max_tilt_deg`` of the optical frame's −y) along which their heights pile up most, and
+    the floor is the lowest level holding ``min_share`` of them (a table top may fill more
+    of the view, but nothing lies below the floor), refined by least squares.  Returns None
+    when no level does.  Deterministic (a fixed seed for the subsample).
     """
     rng = np.random.default_rng(seed)
     pooled, frames = [], 0

@@ -90,7 +90,8 @@ class Odometry:
         """Estimate the pose of ``source``'s base_link in ``target``'s, starting from ``guess``.
 
         Args:
-            method: a strategy name overriding the default one (other than the default: run with the fallback iterations).
+            method: a strategy name overriding the default one (other than the default: run with the
+                fallback iterations).
         """
         from replay.slam.pyramids import multi_scale
 

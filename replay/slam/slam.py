@@ -325,7 +325,8 @@ class Slam:
             # guess led astray, which shows as a sudden fall in fitness: start again from
             # standing still, and keep the better fit
             still = register(self._T_ref_cur, method)
-            if self._plausible(still, guess) and (not ok or still.fitness > reg.fitness + 0.5 * self.cfg.odom_guess_fitness_drop):
+            if self._plausible(still, guess) and \
+                    (not ok or still.fitness > reg.fitness + 0.5 * self.cfg.odom_guess_fitness_drop):
                 reg = still
         if fallback in ("none", method) or self._plausible(reg, guess, tight=True):
             return reg

@@ -42,7 +42,7 @@ def exercise(data: bytes) -> None:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 with LogReader(p, validate_crcs=validate) as r:
-                    r.topics, r.start_ns, r.end_ns, r.complete
+                    _ = (r.topics, r.start_ns, r.end_ns, r.complete)   # each property parses
                     r.metadata()
                     r.attachments()
                     for _ in r.messages():

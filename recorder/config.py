@@ -12,9 +12,9 @@ from pathlib import Path
 
 from recorder.agent.config import ExploreConfig, FollowerConfig, PlannerConfig
 from replay.config import ConfigError, apply_overrides, from_toml, param, to_dict, to_toml
+from replay.metrics.coverage import VARIANTS  # one definition, the paper's order
 from replay.slam.config import MONO_DEFAULTS, SlamConfig, mono_overrides
 
-VARIANTS = ("base", "bump", "expand", "orient")
 LOCALISATIONS = ("slam", "oracle")
 
 

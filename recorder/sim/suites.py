@@ -14,8 +14,8 @@ from pathlib import Path
 
 from recorder.sim.generator import MAX_AREA, MIN_AREA, generate_apartment
 from recorder.sim.scene import SceneError, SceneSpec
+from replay.metrics.coverage import size_class
 
-SMALL_LARGE_SPLIT_M2 = 60.0
 DEFAULT_SCENE = "bench31/03"
 
 
@@ -39,7 +39,7 @@ class SceneRef:
     @property
     def size(self) -> str:
         """``small`` or ``large``, split at 60 m² as in the paper."""
-        return "small" if self.area_m2 < SMALL_LARGE_SPLIT_M2 else "large"
+        return size_class(self.area_m2)
 
 
 def available_suites() -> list[str]:

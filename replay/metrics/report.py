@@ -23,10 +23,10 @@ import numpy as np
 
 from replay.errors import mean_count, plural
 from replay.metrics.align import agreement, resample_to
-from replay.metrics.coverage import CHECKPOINTS_S
+from replay.metrics.coverage import CHECKPOINTS_S, VARIANTS
 from replay.metrics.session import TIME_SHARES, SessionMetrics
 
-VARIANT_ORDER = ("base", "bump", "expand", "orient")
+VARIANT_ORDER = VARIANTS   # the paper's order (replay.metrics.coverage)
 PAPER_NAMES = {"base": "Base version (explore_lite)", "bump": "Bump detection",
                "expand": "Obstacle expanding", "orient": "Orientation coef"}
 # the paper's Table 1 (31 scenes, 5 repeats, RGB-D): losses, finished scenes, finish time

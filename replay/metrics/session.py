@@ -11,7 +11,7 @@ import numpy as np
 
 from replay.grid import OccupancyGrid
 from replay.log import LogReader
-from replay.metrics.coverage import CHECKPOINTS_S, FINISHED_AT, coverage_abs
+from replay.metrics.coverage import CHECKPOINTS_S, FINISHED_AT, coverage_abs, size_class
 
 REQUIRED = ("/slam/map", "/slam/status")
 # without these (an imported recording), what needs the true map is left empty: relative
@@ -150,7 +150,7 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
         m = SessionMetrics(path=str(path), scene=sess.get("scene", scene.get("id", "?")),
                            variant=variant, mode=sess.get("mode", "rgbd"), label=label,
                            seed=int(sess.get("seed", 0)), area_m2=area,
-                           size="" if area != area else "small" if area < 60 else "large",
+                           size=size_class(area),
                            duration_s=log.duration_s,
                            planned_s=float(sess.get("duration_s", "nan")),
                            gt_known_m2=gt_known, ground_truth=gt if keep_maps else None, T_world_map=T,

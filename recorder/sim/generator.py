@@ -77,7 +77,6 @@ class _Rect:
 class _Builder:
     def __init__(self, seed: int, area: float):
         self.rng = np.random.default_rng(seed)
-        self.seed = seed
         self.area = area
         self.rooms: list[Room] = []
         self.doors: list[Doorway] = []

@@ -113,5 +113,3 @@ def build_model(cfg: ModelConfig) -> FastDepth:
     return FastDepth(cfg)
 
 
-def count_parameters(model: nn.Module) -> int:
-    return sum(p.numel() for p in model.parameters())

@@ -136,18 +136,3 @@ def rosbag2_metadata(topics: list[tuple[str, str, int]], start_ns: int, end_ns: 
     lines += ['compression_format: ""', 'compression_mode: ""', "relative_file_paths: []",
               "files: []", "custom_data: {}", "ros_distro: humble"]
     return "\n".join(lines) + "\n"
-
-
-def decode_records(records: Mapping[str, Mapping[str, str]]) -> dict[str, Any]:
-    """The session metadata as Python values (scene spec parsed, seeds as ints)."""
-    out: dict[str, Any] = {}
-    for name, data in records.items():
-        if name == SCENE and "spec" in data:
-            out[name] = json.loads(data["spec"])
-        elif name == SEEDS:
-            out[name] = {k: int(v) if v.lstrip("-").isdigit() else v for k, v in data.items()}
-        elif name == CONFIG and "toml" in data:
-            out[name] = data["toml"]
-        else:
-            out[name] = dict(data)
-    return out

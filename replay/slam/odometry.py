@@ -167,12 +167,6 @@ def _rays(camera: PinholeCamera, shape: tuple[int, int], step: int) -> tuple[np.
     return _RAYS[key]
 
 
-def planar_constraint(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray, depth_max: float,
-                      step: int = 2) -> float:
-    """How well point-to-plane odometry is constrained in the floor plane (see :func:`weakest_direction`)."""
-    return weakest_direction(depth, camera, T_bc, depth_max, step)[0]
-
-
 def weakest_direction(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray, depth_max: float,
                       step: int = 2) -> tuple[float, tuple[float, float]]:
     """How well point-to-plane odometry is constrained in the floor plane by this depth image.

@@ -170,10 +170,6 @@ class Slam:
         """The current estimate of base_link in the map frame (4×4)."""
         return self._pose.copy()
 
-    def keyframe_poses(self) -> list[np.ndarray]:
-        """Optimised poses of all keyframes."""
-        return [p.copy() for p in self.graph.poses]
-
     def map(self) -> OccupancyGrid | None:
         """The occupancy grid of all keyframes at their optimised poses (as emitted in :attr:`SlamOutput.grid`)."""
         self._update_grid()

@@ -27,6 +27,9 @@ from recorder.sim.world import World, world_from_config
 from replay.errors import VslamError
 from replay.geometry import base_to_camera_optical, se2_to_matrix
 from replay.metrics.coverage import coverage_rel
+from replay.log.topics import (CAMERA_INFO_TOPIC, CMD_VEL_TOPIC, DEPTH_TOPIC, FRONTIERS_TOPIC, GOAL_TOPIC,
+                               GT_MAP_TOPIC, GT_POSE_TOPIC, MODE_TOPIC, PLAN_TOPIC, PREDICTED_DEPTH_TOPIC, RGB_TOPIC,
+                               TF_STATIC_TOPIC)
 
 NS = 1_000_000_000
 
@@ -290,8 +293,8 @@ class Session:
                             base_to_camera_optical(cfg.camera.mount_height)),
                   # the known start pose: how evaluation aligns the SLAM map to the ground truth
                   Transform("world", "map", se2_to_matrix(*start))]
-        self._guard(writer.write, "/tf_static", static, 0)
-        self._guard(writer.write, "/ground_truth/map", self.gt, 0, frame_id="world")
+        self._guard(writer.write, TF_STATIC_TOPIC, static, 0)
+        self._guard(writer.write, GT_MAP_TOPIC, self.gt, 0, frame_id="world")
         return writer
 
     def _log_tick(self, writer, t_ns, rgb, depth, predicted, out, action, agent, logged: dict,
@@ -301,12 +304,12 @@ class Session:
         cfg = self.cfg
         w = writer.write
         try:
-            w("/camera/color/image_raw", rgb, t_ns)
-            w("/camera/depth/image_raw", depth, t_ns)
+            w(RGB_TOPIC, rgb, t_ns)
+            w(DEPTH_TOPIC, depth, t_ns)
             if predicted is not None:
-                w("/camera/depth/predicted", predicted, t_ns)
-            w("/camera/color/camera_info", world.camera, t_ns)
-            w("/cmd_vel", _twist_of(action, cfg), t_ns)
+                w(PREDICTED_DEPTH_TOPIC, predicted, t_ns)
+            w(CAMERA_INFO_TOPIC, world.camera, t_ns)
+            w(CMD_VEL_TOPIC, _twist_of(action, cfg), t_ns)
             for topic, value in slam_messages(out):
                 w(topic, value, t_ns)
             # frontiers and goal at the re-evaluation rate (1 Hz), the plan at the replanning rate (5 Hz)
@@ -320,17 +323,17 @@ class Session:
                                     np.zeros(len(cells))], axis=1)
                     markers.append(Marker(ns="frontiers", id=i, points=pts, scale=res, color=(0.0, 0.4, 1.0, 1.0),
                                           text="" if sf.cost is None else f"{sf.cost:.2f}"))
-                w("/explore/frontiers", markers, t_ns)
+                w(FRONTIERS_TOPIC, markers, t_ns)
                 if agent.goal is not None:
-                    w("/explore/goal", Pose(matrix=se2_to_matrix(agent.goal[0], agent.goal[1], 0.0)), t_ns)
+                    w(GOAL_TOPIC, Pose(matrix=se2_to_matrix(agent.goal[0], agent.goal[1], 0.0)), t_ns)
             if agent.mode != logged["mode"]:
                 logged["mode"] = agent.mode
-                w("/explore/mode", _string(agent.mode), t_ns)
+                w(MODE_TOPIC, _string(agent.mode), t_ns)
             if agent.plan is not logged["plan"]:
                 logged["plan"] = agent.plan
                 pts = np.asarray(agent.path if agent.path else [], dtype=float).reshape(-1, 2)
-                w("/plan", PathMsg(points=pts), t_ns)
-            w("/ground_truth/pose", Pose(matrix=se2_to_matrix(*world.pose), frame_id="world"), t_ns,
+                w(PLAN_TOPIC, PathMsg(points=pts), t_ns)
+            w(GT_POSE_TOPIC, Pose(matrix=se2_to_matrix(*world.pose), frame_id="world"), t_ns,
               frame_id="world")
         except OSError as err:
             raise SessionError(f"cannot write the log: {err.strerror or err}") from err

@@ -166,3 +166,16 @@ def test_training_on_an_empty_train_split_names_the_problem(data, tmp_path, caps
     assert "train split is empty" in capsys.readouterr().err
     with pytest.raises(DepthError, match="val split is empty"):
         evaluate_depth(empty, tmp_path / "x.pt", split="val")
+
+
+def test_set_reaches_the_training_config_and_the_flags_win_over_it(data, ckpt, tmp_path, capsys):
+    out = tmp_path / "set.pt"
+    assert main(["train-depth", str(data), "--init", str(ckpt), "-o", str(out), "-q", "--epochs", "1",
+                 "--set", "depth.batch_size=5", "--set", "depth.weight_decay=0", "--set", "depth.epochs=3"]) == 0
+    _, ck = load_checkpoint(out)
+    assert ck["train"]["batch_size"] == 5 and ck["train"]["weight_decay"] == 0.0
+    assert ck["train"]["epochs"] == 1                       # --epochs is the shorthand, and it wins
+    capsys.readouterr()
+    assert main(["train-depth", str(data), "-o", str(tmp_path / "bad.pt"), "--set", "depth.lrr=1"]) == 2
+    assert "did you mean lr" in capsys.readouterr().err
+    assert not (tmp_path / "bad.pt").exists()

@@ -6,7 +6,7 @@ import argparse
 import json
 import math
 
-from replay.depth.config import LOSS_NAMES
+from replay.depth.config import LOSS_NAMES, TrainConfig
 from replay.errors import HelpFormatter as _HelpFormatter
 
 
@@ -48,14 +48,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("data", metavar="DATA", help="a dataset folder (train split trained, val split evaluated)")
     p.add_argument("-o", "--output", required=True, metavar="CKPT", help="the checkpoint to write")
     p.add_argument("--init", metavar="CKPT", help="fine-tune from this checkpoint (default: none, pretrain)")
-    p.add_argument("--epochs", type=int, default=10, metavar="N", help="passes over the train split")
-    p.add_argument("--batch-size", type=int, default=16, metavar="B", help="pairs per step")
-    p.add_argument("--lr", type=float, default=1e-3, help="peak learning rate (cosine schedule down to lr/10)")
-    p.add_argument("--loss", default="berhu", choices=LOSS_NAMES, help="training loss (see docs/depth.md)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the weights, shuffling and flips")
-    p.add_argument("--threads", type=int, default=1, metavar="T", help="CPU threads, pinned")
-    p.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"),
-                   help="where to train (auto: CUDA when present)")
+    # the training flags are shorthands for --set depth.KEY=VALUE; their defaults are TrainConfig's
+    train = TrainConfig()
+    p.add_argument("--epochs", type=int, metavar="N", help=f"passes over the train split (default: {train.epochs})")
+    p.add_argument("--batch-size", type=int, metavar="B", help=f"pairs per step (default: {train.batch_size})")
+    p.add_argument("--lr", type=float,
+                   help=f"peak learning rate, cosine schedule down to lr/10 (default: {train.lr:g})")
+    p.add_argument("--loss", choices=LOSS_NAMES, help=f"training loss, see docs/depth.md (default: {train.loss})")
+    p.add_argument("--seed", type=int, metavar="S",
+                   help=f"seed of the weights, shuffling and flips (default: {train.seed})")
+    p.add_argument("--threads", type=int, metavar="T", help=f"CPU threads, pinned (default: {train.threads})")
+    p.add_argument("--set", action="append", default=[], metavar="depth.KEY=VALUE",
+                   help="a training parameter (depth.weight_decay=0, depth.channels_last=false; docs/depth.md "
+                        "lists them); the flags above are shorthands and win over --set")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"),
+                   help=f"where to train, auto: CUDA when present (default: {train.device})")
     p.add_argument("--size", metavar="HxW", help="network input size for pretraining (default: 128x160)")
     p.add_argument("--width-mult", type=float, default=1.0, metavar="M",
                    help="MobileNet width multiplier (pretraining)")
@@ -126,15 +133,39 @@ def _size(text: str | None) -> tuple[int, int] | None:
     return h, w
 
 
+def train_config(args: argparse.Namespace):
+    """TrainConfig from ``--set depth.KEY=VALUE`` and the shorthand flags (which win).
+
+    Raises:
+        ConfigError: an unknown key or a bad value, naming it.
+    """
+    from replay.config import ConfigError, apply_overrides
+
+    items = []
+    for item in args.set:
+        key = item.split("=", 1)[0].strip()
+        if not key.startswith("depth."):
+            raise ConfigError(f"train-depth --set {key!r}: training parameters are depth.KEY (depth.lr=0.0005)")
+        items.append(item[len("depth."):].lstrip())
+    flags = {"epochs": args.epochs, "batch_size": args.batch_size, "lr": args.lr, "loss": args.loss,
+             "seed": args.seed, "threads": args.threads, "device": args.device}
+    items += [f"{k}={v!r}" if isinstance(v, str) else f"{k}={v}" for k, v in flags.items() if v is not None]
+    if args.no_flip:
+        items.append("flip=false")
+    try:
+        return apply_overrides(TrainConfig(), items)
+    except ConfigError as err:
+        raise ConfigError(f"train-depth: a training parameter (depth.*): {err}") from err
+
+
 def cmd_train(args: argparse.Namespace) -> int:
-    from replay.depth.config import ModelConfig, TrainConfig
+    from replay.depth.config import ModelConfig
     from replay.depth.dataset import read_info
     from replay.depth.errors import DepthError
     from replay.depth.train import train_depth
 
     _max_pairs(args.max_pairs)
-    cfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, loss=args.loss, seed=args.seed,
-                      threads=args.threads, device=args.device, flip=not args.no_flip)
+    cfg = train_config(args)
     model_cfg = None
     size = _size(args.size)
     if args.init is not None:

@@ -10,6 +10,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
+from replay.config import param
 from replay.depth.errors import DepthError
 
 ARCH = "fastdepth"
@@ -87,7 +88,7 @@ class ModelConfig:
 
 @dataclass
 class TrainConfig:
-    """The training (or fine-tuning) run.
+    """The training (or fine-tuning) run: the ``depth.*`` keys of ``train-depth --set``.
 
     Attributes:
         epochs, batch_size, lr, weight_decay: Adam(W) with a cosine schedule to lr/10.
@@ -100,16 +101,16 @@ class TrainConfig:
         flip: random horizontal flips.
     """
 
-    epochs: int = 10
-    batch_size: int = 16
-    lr: float = 1e-3
-    weight_decay: float = 1e-4
-    loss: str = "berhu"
-    seed: int = 0
-    threads: int = 1
-    device: str = "auto"
-    channels_last: bool = True
-    flip: bool = True
+    epochs: int = param(10, "passes over the train split", range=(1, None))
+    batch_size: int = param(16, "pairs per step", range=(1, None))
+    lr: float = param(1e-3, "peak learning rate (cosine schedule down to lr/10)", range=(1e-12, None))
+    weight_decay: float = param(1e-4, "AdamW weight decay", range=(0.0, None))
+    loss: str = param("berhu", "training loss (docs/depth.md)", choices=LOSS_NAMES)
+    seed: int = param(0, "seed of the weights, shuffling and flips", range=(0, None))
+    threads: int = param(1, "CPU threads, pinned (weights differ between thread counts)", range=(1, None))
+    device: str = param("auto", "auto (CUDA when present), cpu or cuda", choices=("auto", "cpu", "cuda"))
+    channels_last: bool = param(True, "NHWC memory format (faster CPU convolutions)")
+    flip: bool = param(True, "random horizontal flips")
 
     def __post_init__(self) -> None:
         if self.loss not in LOSS_NAMES:

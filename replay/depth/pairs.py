@@ -12,9 +12,10 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 
 from replay.depth.errors import DepthError
+from replay.log.topics import CAMERA_INFO_TOPIC, DEPTH_TOPIC, GT_POSE_TOPIC, RGB_TOPIC
 
-COLOR, DEPTH, INFO, GT_POSE = ("/camera/color/image_raw", "/camera/depth/image_raw",
-                               "/camera/color/camera_info", "/ground_truth/pose")
+COLOR, DEPTH, INFO, GT_POSE = (RGB_TOPIC, DEPTH_TOPIC,
+                               CAMERA_INFO_TOPIC, GT_POSE_TOPIC)
 
 
 @dataclass

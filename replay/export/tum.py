@@ -31,12 +31,13 @@ from replay.geometry import quaternion_from_matrix
 from replay.log.errors import LogError, MissingTopicsError
 from replay.log.output import atomic_output, check_output
 from replay.log.reader import LogReader
+from replay.log.topics import CAMERA_INFO_TOPIC, DEPTH_TOPIC, GT_POSE_TOPIC, RGB_TOPIC, SLAM_ODOM_TOPIC, TF_STATIC_TOPIC
 
 KIND = "tum-folder"
 # the output kind of this command (the rules of replay.log.output, one more folder kind)
 
-COLOR, DEPTH, INFO = "/camera/color/image_raw", "/camera/depth/image_raw", "/camera/color/camera_info"
-GT_POSE, ODOM, TF_STATIC = "/ground_truth/pose", "/slam/odom", "/tf_static"
+COLOR, DEPTH, INFO = RGB_TOPIC, DEPTH_TOPIC, CAMERA_INFO_TOPIC
+GT_POSE, ODOM, TF_STATIC = GT_POSE_TOPIC, SLAM_ODOM_TOPIC, TF_STATIC_TOPIC
 BASE_FRAME, CAMERA_FRAME = "base_link", "camera_color_optical_frame"
 
 DEPTH_FACTOR = 5000                     # TUM: a depth PNG value of 5000 is one metre

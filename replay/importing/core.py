@@ -24,9 +24,10 @@ from replay.errors import VslamError
 from replay.geometry import matrix_from_quaternion, quaternion_from_matrix
 from replay.importing.associate import Associator
 from replay.importing.images import resize_color, resize_depth
+from replay.log.topics import CAMERA_INFO_TOPIC, DEPTH_TOPIC, GT_POSE_TOPIC, RGB_TOPIC, TF_STATIC_TOPIC
 
-RGB, DEPTH, INFO = "/camera/color/image_raw", "/camera/depth/image_raw", "/camera/color/camera_info"
-GT_POSE = "/ground_truth/pose"
+RGB, DEPTH, INFO = RGB_TOPIC, DEPTH_TOPIC, CAMERA_INFO_TOPIC
+GT_POSE = GT_POSE_TOPIC
 FLOOR_FRAMES = 40          # frames SLAM waits for: the camera height is estimated from them
 GT_WAIT_NS = 2_000_000_000  # a frame waits this long (sensor time) for a true pose after it
 
@@ -255,7 +256,7 @@ def import_source(src: Source, out: str | Path, *, max_dt_s: float = 0.02, resiz
                 if tf.parent == "base_link" and tf.child == src.camera_frame:
                     state["static_mount"] = float(tf.matrix[2, 3])
             if tfs:
-                writer.write("/tf_static", tfs, 0)
+                writer.write(TF_STATIC_TOPIC, tfs, 0)
             statics.clear()
         elif (rgb.shape[:2], depth.shape[:2]) != state["sizes"]:
             raise ImportError_(f"{src.path}: the image size changes at {(t_rgb - state['t0']) / 1e9:.3f} s "
@@ -298,7 +299,7 @@ def import_source(src: Source, out: str | Path, *, max_dt_s: float = 0.02, resiz
                 if state["first"]:
                     statics.append(ev.payload)
                 else:  # late static transforms: logged at the time they come
-                    writer.write("/tf_static", ev.payload, max(0, ev.stamp_ns - state["t0"]))
+                    writer.write(TF_STATIC_TOPIC, ev.payload, max(0, ev.stamp_ns - state["t0"]))
             else:
                 if ev.kind == "rgb":
                     res.rgb_images += 1

@@ -29,6 +29,7 @@ from replay.log import types as T
 from replay.log.errors import (CorruptLogError, IncompleteLogWarning, LogError, MissingTopicsError,
                                NotMcapError, ProfileError)
 from replay.log.fastcdr import value_from_cdr
+from replay.log.topics import CAMERA_INFO_TOPIC
 
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_RECORD = 1 + 8 + 20
@@ -504,7 +505,7 @@ class LogReader:
             return m.value
         raise MissingTopicsError(f"{self.path}: no message on {topic}")
 
-    def camera(self, topic: str = "/camera/color/camera_info") -> PinholeCamera:
+    def camera(self, topic: str = CAMERA_INFO_TOPIC) -> PinholeCamera:
         """The camera model of the log (its first CameraInfo)."""
         return self.first(topic)
 

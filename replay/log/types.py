@@ -13,6 +13,11 @@ from functools import lru_cache
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+from replay.log.topics import (CAMERA_INFO_TOPIC, CMD_VEL_TOPIC, DEPTH_TOPIC, FRONTIERS_TOPIC, GOAL_TOPIC,
+                               GT_MAP_TOPIC, GT_POSE_TOPIC, MODE_TOPIC, PLAN_TOPIC, PREDICTED_DEPTH_TOPIC,
+                               RGB_TOPIC, SLAM_MAP_TOPIC, SLAM_ODOM_TOPIC, SLAM_STATUS_TOPIC, TF_STATIC_TOPIC,
+                               TF_TOPIC)
+
 SLAM_STATUS = "vslam_explore_msgs/msg/SlamStatus"
 
 # Tracking states follow the SLAM's life cycle: not yet initialised, tracking,
@@ -76,25 +81,25 @@ CAMERA_FRAME = "camera_color_optical_frame"
 
 # The topic table: the log's schema (docs/design.md, "The log contract").
 TOPICS: dict[str, TopicSpec] = {
-    "/camera/color/image_raw": TopicSpec(IMAGE, CAMERA_FRAME),
-    "/camera/depth/image_raw": TopicSpec(IMAGE, CAMERA_FRAME),
+    RGB_TOPIC: TopicSpec(IMAGE, CAMERA_FRAME),
+    DEPTH_TOPIC: TopicSpec(IMAGE, CAMERA_FRAME),
     # monocular mode: the depth network's prediction from the RGB image, as SLAM consumed it
-    "/camera/depth/predicted": TopicSpec(IMAGE, CAMERA_FRAME),
-    "/camera/color/camera_info": TopicSpec(CAMERA_INFO, CAMERA_FRAME),
-    "/tf": TopicSpec(TF),
-    "/tf_static": TopicSpec(TF, latched=True),
-    "/cmd_vel": TopicSpec(TWIST),
-    "/slam/odom": TopicSpec(ODOMETRY, "map"),
-    "/slam/map": TopicSpec(OCCUPANCY_GRID, "map", latched=True),
-    "/slam/status": TopicSpec(SLAM_STATUS, "map"),
-    "/explore/frontiers": TopicSpec(MARKER_ARRAY, "map"),
-    "/explore/goal": TopicSpec(POSE_STAMPED, "map"),
+    PREDICTED_DEPTH_TOPIC: TopicSpec(IMAGE, CAMERA_FRAME),
+    CAMERA_INFO_TOPIC: TopicSpec(CAMERA_INFO, CAMERA_FRAME),
+    TF_TOPIC: TopicSpec(TF),
+    TF_STATIC_TOPIC: TopicSpec(TF, latched=True),
+    CMD_VEL_TOPIC: TopicSpec(TWIST),
+    SLAM_ODOM_TOPIC: TopicSpec(ODOMETRY, "map"),
+    SLAM_MAP_TOPIC: TopicSpec(OCCUPANCY_GRID, "map", latched=True),
+    SLAM_STATUS_TOPIC: TopicSpec(SLAM_STATUS, "map"),
+    FRONTIERS_TOPIC: TopicSpec(MARKER_ARRAY, "map"),
+    GOAL_TOPIC: TopicSpec(POSE_STAMPED, "map"),
     # the follower's mode when it changes: look_around, follow, recovery (SLAM lost), refresh
-    "/explore/mode": TopicSpec(STRING),
-    "/plan": TopicSpec(PATH, "map"),
+    MODE_TOPIC: TopicSpec(STRING),
+    PLAN_TOPIC: TopicSpec(PATH, "map"),
     # the ground truth lives in the simulator's frame; /tf_static's world → map is the start pose
-    "/ground_truth/pose": TopicSpec(POSE_STAMPED, "world"),
-    "/ground_truth/map": TopicSpec(OCCUPANCY_GRID, "world", latched=True),
+    GT_POSE_TOPIC: TopicSpec(POSE_STAMPED, "world"),
+    GT_MAP_TOPIC: TopicSpec(OCCUPANCY_GRID, "world", latched=True),
 }
 
 # The offered_qos_profiles channel metadata rosbag2 writes (Humble's YAML form):

@@ -12,11 +12,13 @@ import numpy as np
 from replay.grid import OccupancyGrid
 from replay.log import LogReader
 from replay.metrics.coverage import CHECKPOINTS_S, FINISHED_AT, coverage_abs, size_class
+from replay.log.topics import (CMD_VEL_TOPIC, GT_MAP_TOPIC, GT_POSE_TOPIC, MODE_TOPIC, SLAM_MAP_TOPIC,
+                               SLAM_ODOM_TOPIC, SLAM_STATUS_TOPIC, TF_STATIC_TOPIC)
 
-REQUIRED = ("/slam/map", "/slam/status")
+REQUIRED = (SLAM_MAP_TOPIC, SLAM_STATUS_TOPIC)
 # without these (an imported recording), what needs the true map is left empty: relative
 # coverage, map agreement and the small/large split; the rest is reported
-GROUND_TRUTH = ("/ground_truth/map", "/tf_static")
+GROUND_TRUTH = (GT_MAP_TOPIC, TF_STATIC_TOPIC)
 
 
 @dataclass
@@ -125,9 +127,9 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
         if "source" in meta and "id" not in scene:   # an imported recording: named after its source
             scene = {"id": meta["source"].get("name", "?")}
         area = float(scene.get("area_m2", math.nan))
-        gt = log.first("/ground_truth/map") if "/ground_truth/map" in log.topics else None
+        gt = log.first(GT_MAP_TOPIC) if GT_MAP_TOPIC in log.topics else None
         T = None
-        for tf in (log.first("/tf_static") if "/tf_static" in log.topics else []):
+        for tf in (log.first(TF_STATIC_TOPIC) if TF_STATIC_TOPIC in log.topics else []):
             if tf.parent == "world" and tf.child == "map":
                 T = tf.matrix
         gt_known = gt.known_area_m2() if gt is not None else math.nan
@@ -169,27 +171,27 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
         traj = []
         slam_traj = []
         times, cmds = [], {}
-        has_cmd = "/cmd_vel" in log.topics
+        has_cmd = CMD_VEL_TOPIC in log.topics
         modes: list[tuple[int, str]] = []
         turning: dict[int, bool] = {}
         last_pose = None
-        for msg in log.messages(["/slam/map", "/slam/status", "/ground_truth/pose", "/cmd_vel", "/explore/mode",
-                                 "/slam/odom"]):
+        for msg in log.messages([SLAM_MAP_TOPIC, SLAM_STATUS_TOPIC, GT_POSE_TOPIC, CMD_VEL_TOPIC, MODE_TOPIC,
+                                 SLAM_ODOM_TOPIC]):
             t = msg.log_time_ns / 1e9
-            if msg.topic == "/slam/map":
+            if msg.topic == SLAM_MAP_TOPIC:
                 ca = coverage_abs(msg.value)
                 m.times_s.append(t)
                 m.coverage_abs_m2.append(ca)
                 m.coverage_rel.append(ca / gt_known if gt_known > 0 else 0.0 if gt is not None else math.nan)
                 last_map = msg.value
-            elif msg.topic == "/slam/status":
+            elif msg.topic == SLAM_STATUS_TOPIC:
                 m.losses = int(msg.value.n_losses)
-            elif msg.topic == "/cmd_vel":
+            elif msg.topic == CMD_VEL_TOPIC:
                 cmds[msg.log_time_ns] = msg.value.linear_x
                 turning[msg.log_time_ns] = msg.value.angular_z != 0.0
-            elif msg.topic == "/explore/mode":
+            elif msg.topic == MODE_TOPIC:
                 modes.append((msg.log_time_ns, str(msg.value.data)))
-            elif msg.topic == "/slam/odom":
+            elif msg.topic == SLAM_ODOM_TOPIC:
                 last_pose = msg.value.matrix
                 slam_traj.append(last_pose[:2, 3])
             else:

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from replay.log import LogReader
+from replay.log.topics import GT_POSE_TOPIC, SLAM_ODOM_TOPIC, TF_STATIC_TOPIC
 
 
 @dataclass
@@ -41,15 +42,15 @@ def trajectory_error(path: str | Path) -> TrajectoryError:
     """
     from replay.log.errors import LogError
 
-    with LogReader(path, required_topics=("/tf_static", "/slam/odom", "/ground_truth/pose"), warn=False) as log:
-        T_wm = next((tf.matrix for tf in log.first("/tf_static") if tf.parent == "world" and tf.child == "map"),
+    with LogReader(path, required_topics=(TF_STATIC_TOPIC, SLAM_ODOM_TOPIC, GT_POSE_TOPIC), warn=False) as log:
+        T_wm = next((tf.matrix for tf in log.first(TF_STATIC_TOPIC) if tf.parent == "world" and tf.child == "map"),
                     None)
         if T_wm is None:
             raise LogError(f"{path}: /tf_static has no world → map transform (the start pose)")
         est: dict[int, np.ndarray] = {}
         gt: dict[int, np.ndarray] = {}
-        for m in log.messages(["/slam/odom", "/ground_truth/pose"]):
-            (est if m.topic == "/slam/odom" else gt)[m.log_time_ns] = m.value.matrix
+        for m in log.messages([SLAM_ODOM_TOPIC, GT_POSE_TOPIC]):
+            (est if m.topic == SLAM_ODOM_TOPIC else gt)[m.log_time_ns] = m.value.matrix
     times = sorted(set(est) & set(gt))
     if not times:
         raise LogError(f"{path}: no /slam/odom pose has a /ground_truth/pose at the same time")

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from replay.errors import VslamError
+from replay.log.topics import TF_STATIC_TOPIC
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -112,7 +113,7 @@ def cmd_slam(args: argparse.Namespace) -> int:
     for r in results:
         line = (f"{r.source}: {r.frames} frames, {r.keyframes} keyframes, {r.loop_closures} loop closures, "
                 f"{r.losses} tracking losses")
-        if r.mount_height_from not in ("/tf_static", "the recorded configuration"):
+        if r.mount_height_from not in (TF_STATIC_TOPIC, "the recorded configuration"):
             line += f"; camera height {r.mount_height:g} m from {r.mount_height_from}"
         if args.check:
             if r.divergence is None:

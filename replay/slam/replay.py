@@ -26,11 +26,13 @@ from replay.log.files import sha256_file
 from replay.log.fastcdr import value_from_cdr
 from replay.slam.config import SlamConfig
 from replay.slam.messages import SLAM_TOPICS, slam_messages
+from replay.log.topics import (CAMERA_INFO_TOPIC, CMD_VEL_TOPIC, DEPTH_TOPIC, GT_MAP_TOPIC, GT_POSE_TOPIC,
+                               PREDICTED_DEPTH_TOPIC, RGB_TOPIC, TF_STATIC_TOPIC)
 
-RGB, DEPTH = "/camera/color/image_raw", "/camera/depth/image_raw"
-GT_POSE = "/ground_truth/pose"
-PREDICTED = "/camera/depth/predicted"  # monocular sessions: the network depth SLAM consumed
-COPIED = ("/tf_static", "/ground_truth/map", "/ground_truth/pose", "/camera/color/camera_info", "/cmd_vel")
+RGB, DEPTH = RGB_TOPIC, DEPTH_TOPIC
+GT_POSE = GT_POSE_TOPIC
+PREDICTED = PREDICTED_DEPTH_TOPIC  # monocular sessions: the network depth SLAM consumed
+COPIED = (TF_STATIC_TOPIC, GT_MAP_TOPIC, GT_POSE_TOPIC, CAMERA_INFO_TOPIC, CMD_VEL_TOPIC)
 COPIED_METADATA = ("session", "scene", "seeds", "ground_truth", "source")
 
 
@@ -162,7 +164,7 @@ def _mount_height(static: list, tree: dict[str, Any], log=None, camera=None, dep
         return given, "--set camera.mount_height"
     for tf in static:
         if tf.parent == "base_link":
-            return float(tf.matrix[2, 3]), "/tf_static"
+            return float(tf.matrix[2, 3]), TF_STATIC_TOPIC
     if "mount_height" in tree.get("camera", {}):
         return float(tree["camera"]["mount_height"]), "the recorded configuration"
     if log is None:
@@ -215,7 +217,7 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
         if check and "replay" in meta:
             raise ReplayError(f"{source} is a derived log (a SLAM re-run of {meta['replay'].get('source', '?')}): "
                               "it has nothing recorded to check against; check the source log")
-        missing = [t for t in (RGB, DEPTH, "/camera/color/camera_info") if t not in log.topics]
+        missing = [t for t in (RGB, DEPTH, CAMERA_INFO_TOPIC) if t not in log.topics]
         if missing:
             from replay.log import MissingTopicsError
             raise MissingTopicsError(f"{source}: missing required topic(s) {', '.join(missing)}; "
@@ -229,7 +231,7 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
         given_height, slam_overrides = split_mount_height(list(overrides))
         slam_cfg = resolve_slam_config(tree, mono_defaults + slam_overrides)
         camera = log.camera()
-        static = log.first("/tf_static") if "/tf_static" in log.topics else []
+        static = log.first(TF_STATIC_TOPIC) if TF_STATIC_TOPIC in log.topics else []
         height, height_from = _mount_height(static, tree, log, camera, given=given_height)
         recorded_loc = tree.get("recorder", {}).get("localisation", "slam")
         loc = recorded_loc if localisation is None else localisation
@@ -240,7 +242,7 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
                               f"as recorded")
         if loc == "oracle":
             from replay.slam.oracle import OracleSlam
-            if "/ground_truth/pose" not in log.topics:
+            if GT_POSE_TOPIC not in log.topics:
                 raise ReplayError(f"{source}: oracle localisation needs the true pose, and the log has no "
                                   f"/ground_truth/pose")
             T_world_map = next((tf.matrix for tf in static if tf.parent == "world" and tf.child == "map"), None)
@@ -272,7 +274,7 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
             new_tree = dict(tree)
             new_tree["slam"] = to_dict(slam_cfg)
             new_tree["recorder"] = dict(tree.get("recorder", {}), localisation=loc)
-            if height_from != "/tf_static":
+            if height_from != TF_STATIC_TOPIC:
                 new_tree["camera"] = dict(tree.get("camera", {}), mount_height=height)
             writer.add_metadata("config", {"toml": dict_to_toml(new_tree)})
             writer.add_metadata("replay", {

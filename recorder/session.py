@@ -9,7 +9,6 @@ and is never an input to SLAM or the agent.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -26,6 +25,7 @@ from recorder.sim.suites import load_scene
 from recorder.sim.world import World, world_from_config
 from replay.errors import VslamError
 from replay.geometry import base_to_camera_optical, se2_to_matrix
+from replay.log.schema import GroundTruthRecord, ResultRecord, SessionRecord
 from replay.metrics.coverage import coverage_rel
 from replay.log.topics import (CAMERA_INFO_TOPIC, CMD_VEL_TOPIC, DEPTH_TOPIC, FRONTIERS_TOPIC, GOAL_TOPIC,
                                GT_MAP_TOPIC, GT_POSE_TOPIC, MODE_TOPIC, PLAN_TOPIC, PREDICTED_DEPTH_TOPIC, RGB_TOPIC,
@@ -232,12 +232,12 @@ class Session:
                                    coverage_rel=cov, losses=losses, done=done, interrupted=interrupted,
                                    ticks=ticks, bumps=world.bumps, end_reason=end_reason, timings=timings)
             if writer is not None:
-                self._guard(writer.add_metadata, "result", {
-                    "duration_s": result.duration_s, "coverage_rel": round(cov, 6), "losses": losses,
-                    "done": done, "interrupted": interrupted, "ticks": ticks, "end_reason": end_reason,
-                    "recoveries": agent.recoveries,
-                    "blacklist": json.dumps([[round(x, 6), round(y, 6), why] for (x, y), why
-                                             in zip(agent.blacklist, agent.blacklist_why)])})
+                record = ResultRecord(
+                    duration_s=result.duration_s, coverage_rel=round(cov, 6), losses=losses, done=done,
+                    interrupted=interrupted, ticks=ticks, end_reason=end_reason, recoveries=agent.recoveries,
+                    blacklist=[[round(x, 6), round(y, 6), why] for (x, y), why
+                               in zip(agent.blacklist, agent.blacklist_why)])
+                self._guard(writer.add_metadata, ResultRecord.NAME, record.to_record())
                 self._guard(writer.close)
             return result
         except BaseException:
@@ -274,18 +274,17 @@ class Session:
             writer = LogWriter(path, chunk_seconds=cfg.recorder.chunk_seconds, compression=cfg.recorder.compression)
         except VslamError as err:
             raise SessionError(str(err)) from err
-        self._guard(writer.add_metadata, "session", {
-            "scene": self.spec.id, "variant": cfg.recorder.variant, "mode": cfg.recorder.mode,
-            "localisation": cfg.recorder.localisation,
-            "seed": str(self.seed), "duration_s": cfg.recorder.duration,
-            "control_rate_hz": cfg.sim.control_rate})
+        self._guard(writer.add_metadata, SessionRecord.NAME, SessionRecord(
+            scene=self.spec.id, variant=cfg.recorder.variant, mode=cfg.recorder.mode,
+            localisation=cfg.recorder.localisation, seed=self.seed, duration_s=cfg.recorder.duration,
+            control_rate_hz=cfg.sim.control_rate).to_record())
         self._guard(writer.add_metadata, "scene", {"spec": self.spec.to_json()})
         self._guard(writer.add_metadata, "seeds", {"session": str(self.seed), "scene": str(self.spec.seed)})
         self._guard(writer.add_metadata, "config", {"toml": config_to_toml(cfg)})
         self._guard(writer.add_metadata, "versions", package_versions())
-        self._guard(writer.add_metadata, "ground_truth", {
-            "frame": "world", "start_pose": list(start), "known_area_m2": round(self.gt.known_area_m2(), 6),
-            "resolution": self.gt.resolution})
+        self._guard(writer.add_metadata, GroundTruthRecord.NAME, GroundTruthRecord(
+            frame="world", start_pose=list(start), known_area_m2=round(self.gt.known_area_m2(), 6),
+            resolution=self.gt.resolution).to_record())
         self._guard(writer.add_attachment, "scene.json", "application/json", self.spec.to_json().encode(), 0)
         self._guard(writer.add_attachment, "config.toml", "application/toml", config_to_toml(cfg).encode(), 0)
         self._guard(writer.add_attachment, "ground_truth_map.png", "image/png", grid_png(self.gt), 0)

@@ -74,8 +74,9 @@ def describe_log(path: Path) -> LogSource:
         raise DepthError(f"{path}: cannot make image–depth pairs: {err}") from err
     except LogError as err:
         raise DepthError(str(err)) from err
-    sess = meta.get("session", {})
-    scene = sess.get("scene")
+    from replay.log.schema import SessionRecord
+    sess = SessionRecord.read(meta)
+    scene = sess.scene if sess else None
     if not scene and "spec" in meta.get("scene", {}):
         try:
             scene = json.loads(meta["scene"]["spec"]).get("id")
@@ -86,9 +87,9 @@ def describe_log(path: Path) -> LogSource:
     if not scene:
         warnings.warn(f"{path}: no scene id in its metadata; using the file name as the scene", stacklevel=2)
         scene = path.stem
-    parts = [sess.get(k) for k in ("variant", "mode", "seed") if sess.get(k) not in (None, "")]
+    parts = [] if sess is None else [v for v in (sess.variant, sess.mode, sess.seed) if v not in (None, "")]
     session = "/".join([str(scene), *map(str, parts)]) if parts else path.stem
-    return LogSource(path, str(scene), session, str(sess.get("mode", "")))
+    return LogSource(path, str(scene), session, sess.mode if sess else "")
 
 
 def read_pairs(src: LogSource, stride: int = 1) -> Iterator[Pair]:

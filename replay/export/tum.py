@@ -118,10 +118,11 @@ def _fps(times: list[int], meta: dict[str, dict[str, str]]) -> int:
         dt = float(np.median(np.diff(np.asarray(sorted(times), dtype=np.int64))))
         if dt > 0:
             return max(1, round(1e9 / dt))
-    try:
-        return max(1, round(float(meta["session"]["control_rate_hz"])))
-    except (KeyError, ValueError):
-        return 30
+    from replay.log.schema import SessionRecord
+    sess = SessionRecord.read(meta)
+    if sess is not None and sess.control_rate_hz == sess.control_rate_hz:
+        return max(1, round(sess.control_rate_hz))
+    return 30
 
 
 def _mount_height(T_bc: np.ndarray | None, meta: dict[str, dict[str, str]]) -> float:

@@ -83,6 +83,7 @@ def _printable(v: str, width: int = 200) -> str:
 
 def _info_folder(folder: str, args: argparse.Namespace) -> int:
     from replay.log.files import find_logs, relative_names
+    from replay.log.schema import SessionRecord
     logs = find_logs([folder])
     rows = []
     for p, name in zip(logs, relative_names(logs)):
@@ -91,10 +92,11 @@ def _info_folder(folder: str, args: argparse.Namespace) -> int:
         except Exception as err:  # noqa: BLE001  one bad log is a line, not the end
             rows.append({"path": name, "error": str(err)})
             continue
-        sess = i["metadata"].get("session", {})
+        sess = SessionRecord.read(i["metadata"])
         rows.append({"path": name, "complete": i["complete"], "duration_s": round(i["duration_s"], 3),
-                     "messages": i["messages"], "scene": sess.get("scene"), "variant": sess.get("variant"),
-                     "seed": sess.get("seed"), "derived": "replay" in i["metadata"]})
+                     "messages": i["messages"], "scene": sess.scene if sess else None,
+                     "variant": sess.variant if sess else None, "seed": str(sess.seed) if sess else None,
+                     "derived": "replay" in i["metadata"]})
     if args.json:
         print(json.dumps(rows, sort_keys=True))
         return 0

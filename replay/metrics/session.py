@@ -11,6 +11,7 @@ import numpy as np
 
 from replay.grid import OccupancyGrid
 from replay.log import LogReader
+from replay.log.schema import ResultRecord, SessionRecord
 from replay.metrics.coverage import CHECKPOINTS_S, FINISHED_AT, coverage_abs, size_class
 from replay.log.topics import (CMD_VEL_TOPIC, GT_MAP_TOPIC, GT_POSE_TOPIC, MODE_TOPIC, SLAM_MAP_TOPIC,
                                SLAM_ODOM_TOPIC, SLAM_STATUS_TOPIC, TF_STATIC_TOPIC)
@@ -122,7 +123,9 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
     """
     with LogReader(path, required_topics=REQUIRED) as log:
         meta = log.metadata()
-        sess = meta.get("session", {})
+        sess = SessionRecord.read(meta)
+        # how the session ended; a derived log carries its source's (slam.replay: source_result)
+        result = ResultRecord.read(meta, source=True) or ResultRecord()
         scene = json.loads(meta["scene"]["spec"]) if "scene" in meta else {}
         if "source" in meta and "id" not in scene:   # an imported recording: named after its source
             scene = {"id": meta["source"].get("name", "?")}
@@ -133,10 +136,8 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
             if tf.parent == "world" and tf.child == "map":
                 T = tf.matrix
         gt_known = gt.known_area_m2() if gt is not None else math.nan
-        variant = sess.get("variant", "imported" if "source" in meta else "?")
-        loc = sess.get("localisation", "slam")
-        # how the session ended; a derived log carries its source's (slam.replay: source_result)
-        result = meta.get("result") or meta.get("source_result") or {}
+        variant = sess.variant if sess else ("imported" if "source" in meta else "?")
+        loc = sess.localisation if sess else "slam"
         label = variant
         if "replay" in meta:  # a derived log: name what was changed
             changes = json.loads(meta["replay"].get("overrides", "[]"))
@@ -149,18 +150,18 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
             label = f"{variant} [replay{': ' + ', '.join(changes) if changes else ''}]"
         if loc == "oracle":
             label += " [oracle]"
-        m = SessionMetrics(path=str(path), scene=sess.get("scene", scene.get("id", "?")),
-                           variant=variant, mode=sess.get("mode", "rgbd"), label=label,
-                           seed=int(sess.get("seed", 0)), area_m2=area,
+        m = SessionMetrics(path=str(path), scene=sess.scene if sess else scene.get("id", "?"),
+                           variant=variant, mode=sess.mode if sess else "rgbd", label=label,
+                           seed=sess.seed if sess else 0, area_m2=area,
                            size=size_class(area),
                            duration_s=log.duration_s,
-                           planned_s=float(sess.get("duration_s", "nan")),
+                           planned_s=sess.duration_s if sess else math.nan,
                            gt_known_m2=gt_known, ground_truth=gt if keep_maps else None, T_world_map=T,
-                           localisation=loc, end_reason=result.get("end_reason"))
+                           localisation=loc, end_reason=result.end_reason)
         m.complete = bool(log.complete)
-        m.interrupted = result.get("interrupted") == "true"
-        m.done = result.get("done") == "true"
-        m.ended_s = float(result["duration_s"]) if "duration_s" in result else log.duration_s
+        m.interrupted = result.interrupted
+        m.done = result.done
+        m.ended_s = result.duration_s if result.duration_s == result.duration_s else log.duration_s
         m.config = _flat_config(meta.get("config", {}).get("toml"))
         from replay.log.metadata import REVISION
         m.revision = meta.get("versions", {}).get(REVISION)
@@ -245,9 +246,12 @@ def _check_done(m: SessionMetrics, meta: dict, grid: OccupancyGrid, robot: tuple
         radius = float(m.config["planner.robot_radius"])
         min_size = float(m.config["explore.min_frontier_size"])
         excl_r = float(m.config.get("explore.blacklist_radius", 0.25))
-        black = json.loads(meta["result"].get("blacklist", "[]"))
     except (KeyError, ValueError, TypeError):
         return
+    result = ResultRecord.read(meta)
+    if result is None:
+        return
+    black = result.blacklist
     # one flood fill: leave out what was blacklisted for another reason, then tell the walled-off
     # entries (reachable anyway: a planner or centroid fault) from the rest (left reachable)
     others = [(b[0], b[1]) for b in black if b[2] != "walled_off"]

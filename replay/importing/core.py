@@ -186,7 +186,7 @@ def import_source(src: Source, out: str | Path, *, max_dt_s: float = 0.02, resiz
     gt = _GroundTruth(int(round(max_gt_gap_s * 1e9))) if src.gt_desc else None
     waiting: deque[tuple[int, Any, int, Any]] = deque()
     state: dict[str, Any] = {"t0": None, "first": True, "sensor_ns": None, "slam": None, "buffer": [],
-                             "dt_max": 0, "static_mount": None}
+                             "dt_max": 0, "static_mount": None, "last_t": 0}
     statics: list = []
     writer = LogWriter(out, compression=compression)
     bar = None
@@ -265,6 +265,7 @@ def import_source(src: Source, out: str | Path, *, max_dt_s: float = 0.02, resiz
         if resize is not None:
             rgb, depth = resize_color(rgb, resize), resize_depth(depth, resize)
         t = t_rgb - state["t0"]
+        state["last_t"] = t
         pose = None
         if gt is not None:
             pose = gt.at(t_rgb)
@@ -317,7 +318,7 @@ def import_source(src: Source, out: str | Path, *, max_dt_s: float = 0.02, resiz
             raise ImportError_(f"{src.path}: no colour image has a depth image within {max_dt_s * 1000:g} ms "
                                f"({res.rgb_images} colour, {res.depth_images} depth images); raise --max-dt")
         res.max_pair_dt_ms = state["dt_max"] / 1e6
-        res.duration_s = (writer._last_ns or 0) / 1e9
+        res.duration_s = state["last_t"] / 1e9
         writer.add_metadata("source", {
             "format": src.format, "name": src.path.name, "topics": json.dumps(src.topics, sort_keys=True),
             "start_stamp_ns": str(res.start_stamp_ns), "max_dt_s": repr(float(max_dt_s)),

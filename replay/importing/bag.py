@@ -16,9 +16,9 @@ from typing import Any, Iterator
 import numpy as np
 
 from replay.camera import PinholeCamera
-from replay.geometry import matrix_from_quaternion
 from replay.importing.core import Event, ImportError_, Source
 from replay.importing.images import color_image, depth_image
+from replay.log.messages import pose_matrix
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 INFO_TYPE = "sensor_msgs/msg/CameraInfo"
@@ -35,19 +35,12 @@ def _frame(name: str) -> str:
     return str(name).lstrip("/")
 
 
-def _matrix(t, q) -> np.ndarray:
-    M = np.eye(4)
-    M[:3, :3] = matrix_from_quaternion(float(q.x), float(q.y), float(q.z), float(q.w))
-    M[:3, 3] = (float(t.x), float(t.y), float(t.z))
-    return M
-
-
 def _pose_of(msg, msgtype: str) -> np.ndarray:
     if msgtype.endswith("PoseStamped"):
-        return _matrix(msg.pose.position, msg.pose.orientation)
+        return pose_matrix(msg.pose.position, msg.pose.orientation)
     if msgtype.endswith("TransformStamped"):
-        return _matrix(msg.transform.translation, msg.transform.rotation)
-    return _matrix(msg.pose.pose.position, msg.pose.pose.orientation)
+        return pose_matrix(msg.transform.translation, msg.transform.rotation)
+    return pose_matrix(msg.pose.pose.position, msg.pose.pose.orientation)
 
 
 def _camera(msg) -> tuple[PinholeCamera, list[float]]:
@@ -222,28 +215,22 @@ def _choose(reader, p: Path, fmt: str, rgb, depth, camera_info, gt, camera) -> S
             elif topic == "/tf_static" and topic != gt_topic:
                 from replay.log.messages import Transform
                 yield Event("static", 0, [Transform(_frame(tr.header.frame_id), _frame(tr.child_frame_id),
-                                                    _matrix(tr.transform.translation, tr.transform.rotation))
+                                                    pose_matrix(tr.transform.translation, tr.transform.rotation))
                                           for tr in msg.transforms])
             elif gt_child is not None:
                 for tr in msg.transforms:
                     if _frame(tr.child_frame_id) == gt_child:
                         src.gt_frame = _frame(tr.header.frame_id) or "world"
-                        yield Event("gt", _stamp(tr.header), _matrix(tr.transform.translation, tr.transform.rotation))
+                        yield Event("gt", _stamp(tr.header),
+                                    pose_matrix(tr.transform.translation, tr.transform.rotation))
             else:
                 src.gt_frame = _frame(msg.header.frame_id) or "world"
                 yield Event("gt", _stamp(msg.header), _pose_of(msg, c.msgtype))
 
-    closed = []
-
-    def close() -> None:
-        if not closed:
-            closed.append(True)
-            reader.close()
-
     src = Source(format=fmt, path=p, camera=cam, events=events,
                  topics={k: v for k, v in {"rgb": rgb, "depth": depth, "camera_info": camera_info,
                                            "gt": gt if gt_child else gt_topic}.items() if v},
-                 picked=picked, gt_desc=gt_desc, notes=notes, close=close, camera_frame=rgb_frame)
+                 picked=picked, gt_desc=gt_desc, notes=notes, close=reader.close, camera_frame=rgb_frame)
     return src
 
 

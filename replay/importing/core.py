@@ -155,7 +155,7 @@ def import_source(src: Source, out: str | Path, *, max_dt_s: float = 0.02, resiz
     """Import ``src`` into the log ``out`` (its final name; the caller makes the write atomic).
 
     Args:
-        src: an opened source.
+        src: an opened source (the caller closes it).
         out: the log to write.
         max_dt_s: colour and depth closer than this pair (TUM associate.py's rule).
         resize: (width, height) for every image; intrinsics scale with it.
@@ -185,7 +185,7 @@ def import_source(src: Source, out: str | Path, *, max_dt_s: float = 0.02, resiz
     assoc = Associator(int(round(max_dt_s * 1e9)))
     gt = _GroundTruth(int(round(max_gt_gap_s * 1e9))) if src.gt_desc else None
     waiting: deque[tuple[int, Any, int, Any]] = deque()
-    state: dict[str, Any] = {"t0": None, "first": True, "sensor_ns": None, "slam": None, "buffer": [],
+    state: dict[str, Any] = {"t0": None, "sensor_ns": None, "slam": None, "buffer": [],
                              "dt_max": 0, "static_mount": None, "last_t": 0}
     statics: list = []
     writer = LogWriter(out, compression=compression)
@@ -224,8 +224,7 @@ def import_source(src: Source, out: str | Path, *, max_dt_s: float = 0.02, resiz
                 raise ImportError_(f"{src.path}: no floor plane in the first {len(state['buffer'])} depth images: "
                                    f"give the camera height with --set camera.mount_height=H")
             h = round(est.height_m, 3)
-            how = (f"depth: the floor plane in {est.frames} of the first {len(state['buffer'])} frames, tilt "
-                   f"{est.tilt_deg:.1f}°")
+            how = est.describe(len(state["buffer"]))
             if est.tilt_deg > 5:
                 res.notes.append(f"the floor is {est.tilt_deg:.1f}° from level in the camera's view; SLAM "
                                  f"assumes a level camera")
@@ -239,8 +238,7 @@ def import_source(src: Source, out: str | Path, *, max_dt_s: float = 0.02, resiz
 
     def emit(t_rgb: int, rgb_fn, t_depth: int, depth_fn) -> None:
         rgb, depth = rgb_fn(), depth_fn()
-        if state["first"]:
-            state["first"] = False
+        if state["t0"] is None:   # the first frame
             _check_sizes(src, cam_in, rgb, depth, resize)
             state["t0"] = t_rgb
             state["sizes"] = (rgb.shape[:2], depth.shape[:2])
@@ -297,7 +295,7 @@ def import_source(src: Source, out: str | Path, *, max_dt_s: float = 0.02, resiz
                 gt.add(ev.stamp_ns, ev.payload)
                 release(False)
             elif ev.kind == "static":
-                if state["first"]:
+                if state["t0"] is None:
                     statics.append(ev.payload)
                 else:  # late static transforms: logged at the time they come
                     writer.write(TF_STATIC_TOPIC, ev.payload, max(0, ev.stamp_ns - state["t0"]))
@@ -338,7 +336,6 @@ def import_source(src: Source, out: str | Path, *, max_dt_s: float = 0.02, resiz
             writer.close()
         else:
             writer.abort()
-        src.close()
     return res
 
 

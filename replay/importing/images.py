@@ -14,10 +14,7 @@ from replay.errors import VslamError
 
 COLOR_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8")
 DEPTH_ENCODINGS = ("16UC1", "mono16", "32FC1")
-_RAW = {  # encoding → (dtype, channels)
-    "rgb8": ("u1", 3), "bgr8": ("u1", 3), "rgba8": ("u1", 4), "bgra8": ("u1", 4), "mono8": ("u1", 1),
-    "16UC1": ("u2", 1), "mono16": ("u2", 1), "32FC1": ("f4", 1),
-}
+
 
 
 class ImageError(VslamError):
@@ -25,13 +22,14 @@ class ImageError(VslamError):
 
 
 def raw_array(msg, topic: str) -> np.ndarray:
-    """The pixels of a ``sensor_msgs/Image`` as stored (no colour conversion)."""
+    """The pixels of a ``sensor_msgs/Image`` as stored (no colour conversion), read by the
+    log's own decoder (:func:`replay.log.messages.image_array`) once the data is checked."""
+    from replay.log.messages import _IMAGE_ENCODINGS, image_array
     enc = str(msg.encoding)
-    if enc not in _RAW:
+    if enc not in COLOR_ENCODINGS + DEPTH_ENCODINGS:
         raise ImageError(f"{topic}: image encoding {enc!r} is not supported; supported: "
                          f"{', '.join(COLOR_ENCODINGS + DEPTH_ENCODINGS)}")
-    kind, ch = _RAW[enc]
-    dtype = np.dtype((">" if msg.is_bigendian else "<") + kind)
+    dtype, ch = _IMAGE_ENCODINGS[enc]
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
     data = np.asarray(msg.data, dtype=np.uint8)
     row = w * ch * dtype.itemsize
@@ -40,10 +38,7 @@ def raw_array(msg, topic: str) -> np.ndarray:
                          f"(step {step})")
     if data.size < h * step:  # the last row without its padding
         data = np.concatenate([data, np.zeros(h * step - data.size, np.uint8)])
-    rows = data[: h * step].reshape(h, step)[:, :row]
-    a = np.ascontiguousarray(rows).view(dtype).reshape(h, w, ch) if ch > 1 else \
-        np.ascontiguousarray(rows).view(dtype).reshape(h, w)
-    return a.astype(dtype.newbyteorder("="), copy=False)
+    return image_array(enc, int(msg.is_bigendian), h, w, step, data)
 
 
 def to_rgb(a: np.ndarray, encoding: str) -> np.ndarray:

@@ -101,6 +101,11 @@ _IMAGE_ENCODINGS = {  # encoding → (dtype, channels)
     "32FC1": (np.dtype("<f4"), 1),
     "16UC1": (np.dtype("<u2"), 1),
     "mono8": (np.dtype(np.uint8), 1),
+    # read from other tools' recordings (replay.importing); the log itself stores the four above
+    "bgr8": (np.dtype(np.uint8), 3),
+    "rgba8": (np.dtype(np.uint8), 4),
+    "bgra8": (np.dtype(np.uint8), 4),
+    "mono16": (np.dtype("<u2"), 1),
 }
 
 
@@ -138,7 +143,8 @@ def _ros_pose(matrix: np.ndarray) -> Any:
         orientation=m["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw))
 
 
-def _matrix(position: Any, q: Any) -> np.ndarray:
+def pose_matrix(position: Any, q: Any) -> np.ndarray:
+    """4×4 of a ROS position (x, y, z) and orientation quaternion (x, y, z, w)."""
     M = np.eye(4)
     M[:3, :3] = matrix_from_quaternion(q.x, q.y, q.z, q.w)
     M[:3, 3] = (position.x, position.y, position.z)
@@ -286,7 +292,7 @@ def decode_camera_info(msg: Any) -> PinholeCamera:
 
 def decode_tf(msg: Any) -> list[Transform]:
     return [Transform(t.header.frame_id, t.child_frame_id,
-                      _matrix(t.transform.translation, t.transform.rotation)) for t in msg.transforms]
+                      pose_matrix(t.transform.translation, t.transform.rotation)) for t in msg.transforms]
 
 
 def decode_twist(msg: Any) -> Twist:
@@ -295,7 +301,7 @@ def decode_twist(msg: Any) -> Twist:
 
 def decode_odometry(msg: Any) -> Odometry:
     p = msg.pose.pose
-    return Odometry(_matrix(p.position, p.orientation), msg.header.frame_id, msg.child_frame_id,
+    return Odometry(pose_matrix(p.position, p.orientation), msg.header.frame_id, msg.child_frame_id,
                     float(msg.twist.twist.linear.x), float(msg.twist.twist.angular.z))
 
 
@@ -308,7 +314,7 @@ def decode_grid(msg: Any) -> OccupancyGrid:
 
 
 def decode_pose(msg: Any) -> Pose:
-    return Pose(_matrix(msg.pose.position, msg.pose.orientation), msg.header.frame_id)
+    return Pose(pose_matrix(msg.pose.position, msg.pose.orientation), msg.header.frame_id)
 
 
 def decode_path(msg: Any) -> Path:

@@ -77,7 +77,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     print(f"report: {args.output}/report.md (with sessions.parquet, summary.json, table.md, figures, maps)")
     if args.json:
         import json
-        revs = sorted({r for m in metrics for r in (m.revision, m.source_revision) if r})
+        from replay.metrics.report import revisions
+        revs = revisions([{"revision": m.revision, "source_revision": m.source_revision} for m in metrics])
         print(json.dumps({"report": str(args.output), "sessions": len(metrics), "duplicates": len(dropped),
                           "warnings": warnings, "summary": summary, "revisions": revs}, sort_keys=True))
     return 0

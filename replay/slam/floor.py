@@ -25,12 +25,12 @@ from replay.camera import PinholeCamera
 class FloorEstimate:
     height_m: float          # camera centre to floor plane
     tilt_deg: float          # floor normal against the optical frame's −y axis
-    frames: int              # frames whose floor plane was found
-    inlier_share: float      # median share of the sampled points on the plane
+    frames: int              # depth images whose points were pooled
+    inlier_share: float      # share of the pooled points on the floor level
 
-    def __str__(self) -> str:
-        return (f"{self.height_m:.3f} m, estimated from depth (floor plane in {self.frames} frames, "
-                f"tilt {self.tilt_deg:.1f}°)")
+    def describe(self, seen: int) -> str:
+        """Where the height came from, as the commands say it (``seen``: the frames looked at)."""
+        return f"depth: the floor plane in {self.frames} of the first {seen} frames, tilt {self.tilt_deg:.1f}°"
 
 
 def _normals(pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:

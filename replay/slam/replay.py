@@ -181,8 +181,7 @@ def _mount_height(static: list, tree: dict[str, Any], log=None, camera=None, dep
     if est is None:
         raise ReplayError(f"{log.path}: the log does not say how high the camera is, and no floor plane is in "
                           f"its first {seen} depth images: give --set camera.mount_height=H")
-    return round(est.height_m, 3), (f"depth: the floor plane in {est.frames} of the first {seen} frames, "
-                                    f"tilt {est.tilt_deg:.1f}°")
+    return round(est.height_m, 3), est.describe(seen)
 
 
 def replay_slam(source: str | Path, output: str | Path | None, *, overrides: list[str] = (),

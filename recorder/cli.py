@@ -13,7 +13,8 @@ import sys
 from pathlib import Path
 
 from recorder import __version__
-from recorder.config import VARIANTS
+from recorder.config import VARIANTS, RecorderConfig
+from replay.config import choices_of
 from replay.errors import Parser as _Parser
 from replay.errors import VslamError, plural, run_main
 
@@ -236,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     se.add_argument("--variant", default=None, choices=VARIANTS,
                     help="exploration variant, cumulative presets (default: recorder.variant of --set or "
                          "--config, else orient; --variant wins over --config)")
-    se.add_argument("--mode", default=None, choices=("rgbd", "mono"),
+    se.add_argument("--mode", default=None, choices=choices_of(RecorderConfig, "mode"),
                     help="depth source for SLAM (default: recorder.mode, rgbd)")
     se.add_argument("--depth-model", default=None, help="depth network checkpoint (mono mode)")
     se.add_argument("--duration", type=float, default=None, help="session length, simulated seconds")
@@ -253,7 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     cs = cfs.add_parser("show", help="print the resolved tree a session would record (a dry run), as TOML")
     cs.add_argument("--variant", default=None, choices=VARIANTS,
                     help="exploration variant (default: recorder.variant of --set or --config, else orient)")
-    cs.add_argument("--mode", default=None, choices=("rgbd", "mono"), help="depth source for SLAM")
+    cs.add_argument("--mode", default=None, choices=choices_of(RecorderConfig, "mode"), help="depth source for SLAM")
     cs.add_argument("--config", default=None, help="TOML file of configuration overrides")
     cs.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="configuration override (RTAB-Map names may come bare: Grid/CellSize=0.1)")
@@ -261,13 +262,14 @@ def build_parser() -> argparse.ArgumentParser:
     sw = sub.add_parser("sweep", help="many sessions: scenes x variants x repeats, resumable, local or Ray")
     sw.add_argument("--suite", help="scene suite, e.g. bench31")
     sw.add_argument("--scenes", help="comma-separated scene ids, or member numbers of --suite (01,05)")
-    sw.add_argument("--variants", default="base,bump,expand,orient", help="comma-separated variants")
+    rec = RecorderConfig()  # the defaults are the configuration's
+    sw.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated variants")
     sw.add_argument("--repeats", type=int, default=1, help="repeats per scene and variant (seeds differ)")
     sw.add_argument("--seed", type=int, default=0, help="seed of repeat 0; repeat r uses seed + r")
-    sw.add_argument("--mode", default="rgbd", choices=("rgbd", "mono"),
+    sw.add_argument("--mode", default=rec.mode, choices=choices_of(RecorderConfig, "mode"),
                     help="depth source for SLAM: the sensor's, or a depth network's (mono, needs --depth-model)")
     sw.add_argument("--depth-model", default=None, help="depth network checkpoint (mono mode)")
-    sw.add_argument("--duration", type=float, default=240.0, help="session length, simulated seconds")
+    sw.add_argument("--duration", type=float, default=rec.duration, help="session length, simulated seconds")
     sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="configuration override")
     sw.add_argument("-j", "--jobs", type=int, default=1, help="sessions at once")
     sw.add_argument("--backend", default="local", choices=("local", "ray"),

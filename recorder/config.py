@@ -13,9 +13,9 @@ from pathlib import Path
 from recorder.agent.config import ExploreConfig, FollowerConfig, PlannerConfig
 from replay.config import ConfigError, apply_overrides, from_toml, param, to_dict, to_toml
 from replay.metrics.coverage import VARIANTS  # one definition, the paper's order
+# the sections replay reads back from a log are defined there, once (replay.recorded)
+from replay.recorded import CameraConfig, RecorderConfig
 from replay.slam.config import MONO_DEFAULTS, SlamConfig, mono_overrides
-
-LOCALISATIONS = ("slam", "oracle")
 
 
 @dataclass
@@ -30,20 +30,6 @@ class SimConfig:
 
 
 @dataclass
-class CameraConfig:
-    """The robot's RGB-D camera."""
-
-    width: int = param(160, "image width (px)", choices=None, range=(16, 1280))
-    height: int = param(120, "image height (px)", range=(12, 960))
-    hfov_deg: float = param(90.0, "horizontal field of view (deg)", range=(10.0, 170.0))
-    mount_height: float = param(1.25, "camera height above the floor (m)", range=(0.05, 3.0))
-    near: float = param(0.05, "near clip plane (m)", range=(0.001, 1.0))
-    far: float = param(10.0, "far clip plane (m); depth beyond is missing", range=(1.0, 100.0))
-    depth_noise_std: float = param(0.0, "seeded Gaussian depth noise, relative (σ/depth)",
-                                   range=(0.0, 0.2))
-
-
-@dataclass
 class RobotConfig:
     """The cylinder robot and its discrete actions."""
 
@@ -51,23 +37,6 @@ class RobotConfig:
     body_height: float = param(1.3, "body height (m)", range=(0.1, 3.0))
     forward_speed: float = param(0.25, "forward speed (m/s)", range=(0.01, 5.0))
     turn_speed_deg: float = param(30.0, "turning speed (deg/s)", range=(1.0, 360.0))
-
-
-@dataclass
-class RecorderConfig:
-    """The session loop and the log it writes."""
-
-    variant: str = param("orient", "exploration variant (cumulative presets)", choices=VARIANTS)
-    mode: str = param("rgbd", "depth source for SLAM", choices=("rgbd", "mono"))
-    localisation: str = param("slam", "the agent's pose: slam (estimated from the images) or oracle (the "
-                              "logged true pose, an ablation; the grid is still built from depth)",
-                              choices=LOCALISATIONS)
-    duration: float = param(240.0, "session length (simulated s)", range=(0.1, 36000.0))
-    map_rate: float = param(1.0, "/slam/map output rate (Hz)", range=(0.01, 100.0))
-    chunk_seconds: float = param(1.0, "close a log chunk at least this often (log time, s)",
-                                 range=(0.01, 60.0))
-    compression: str = param("zstd", "MCAP chunk compression", choices=("zstd", "lz4", "none"))
-    depth_encoding: str = param("32FC1", "depth image encoding in the log", choices=("32FC1", "16UC1"))
 
 
 @dataclass

@@ -270,6 +270,14 @@ def apply_overrides(obj: Any, overrides: Iterable[str]) -> Any:
     return from_dict(type(obj), data)
 
 
+def choices_of(cls: type, name: str) -> tuple[str, ...]:
+    """The declared choices of a string parameter (for a command line's ``choices=``)."""
+    for f in _fields(cls):
+        if f.name == name and "choices" in f.metadata:
+            return tuple(f.metadata["choices"])
+    raise KeyError(f"{cls.__name__}.{name} declares no choices")
+
+
 def describe(cls: type, prefix: str = "") -> list[tuple[str, str, str, str]]:
     """Rows (key, type, default, doc) of every parameter, for documentation tables."""
     rows = []

@@ -124,3 +124,30 @@ def test_the_planner_inflates_by_the_body_radius_unless_told_otherwise(tmp_path)
     p = tmp_path / "log.toml"
     p.write_text(config_to_toml(make_config()))
     assert make_config(None, ["robot.radius=0.3"], toml_path=p).planner.robot_radius == 0.3
+
+
+def test_replay_reads_a_logs_configuration_back_as_the_typed_tree():
+    from replay.recorded import RecordedConfig
+    cfg = make_config("base", ["camera.mount_height=1.1", "recorder.chunk_seconds=0.5", "Grid/CellSize=0.1"])
+    rc = RecordedConfig.from_metadata({"config": {"toml": config_to_toml(cfg)}})
+    assert (rc.camera, rc.recorder, rc.slam) == (cfg.camera, cfg.recorder, cfg.slam)
+    assert rc.camera.mount_height == 1.1 and rc.slam.grid_cell_size == 0.1
+    assert rc.recorded("camera.mount_height") and rc.recorded("explore.gain_scale")
+    assert not rc.recorded("camera.no_such_key")
+
+
+def test_a_log_from_before_a_key_existed_reads_with_that_keys_default():
+    from replay.recorded import CameraConfig, RecordedConfig
+    rc = RecordedConfig.from_tree({"camera": {"width": 320}, "recorder": {"variant": "bump"}})
+    assert rc.camera.width == 320 and rc.recorder.variant == "bump"
+    assert rc.camera.mount_height == CameraConfig().mount_height
+    assert not rc.recorded("camera.mount_height") and rc.recorded("camera.width")
+
+
+def test_a_replays_camera_height_is_checked_against_the_camera_sections_range():
+    from replay.slam.replay import split_mount_height
+    assert split_mount_height(["camera.mount_height=0.9", "Grid/CellSize=0.1"]) == (0.9, ["Grid/CellSize=0.1"])
+    with pytest.raises(ConfigError, match=r"camera\.mount_height: 5\.0 is out of range \[0\.05, 3\.0\]"):
+        split_mount_height(["camera.mount_height=5"])
+    with pytest.raises(ConfigError, match="camera.mount_height: expected a number"):
+        split_mount_height(["camera.mount_height=high"])

@@ -6,7 +6,7 @@ import argparse
 import json
 import math
 
-from replay.depth.config import LOSS_NAMES, TrainConfig
+from replay.depth.config import LOSS_NAMES, ModelConfig, TrainConfig
 from replay.errors import HelpFormatter as _HelpFormatter
 
 
@@ -63,9 +63,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "lists them); the flags above are shorthands and win over --set")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"),
                    help=f"where to train, auto: CUDA when present (default: {train.device})")
-    p.add_argument("--size", metavar="HxW", help="network input size for pretraining (default: 128x160)")
-    p.add_argument("--width-mult", type=float, default=1.0, metavar="M",
-                   help="MobileNet width multiplier (pretraining)")
+    model = ModelConfig()
+    p.add_argument("--size", metavar="HxW",
+                   help=f"network input size for pretraining (default: {model.height}x{model.width})")
+    p.add_argument("--width-mult", type=float, metavar="M",
+                   help=f"MobileNet width multiplier (pretraining; default: {model.width_mult:g})")
     p.add_argument("--no-coords", action="store_true",
                    help="no image-coordinate input channels (pretraining; see docs/depth.md)")
     p.add_argument("--max-pairs", type=int, metavar="N",
@@ -159,7 +161,6 @@ def train_config(args: argparse.Namespace):
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from replay.depth.config import ModelConfig
     from replay.depth.dataset import read_info
     from replay.depth.errors import DepthError
     from replay.depth.train import train_depth
@@ -169,14 +170,21 @@ def cmd_train(args: argparse.Namespace) -> int:
     model_cfg = None
     size = _size(args.size)
     if args.init is not None:
-        if size is not None or args.width_mult != 1.0 or args.no_coords:
+        if size is not None or args.width_mult is not None or args.no_coords:
             raise DepthError("--size, --width-mult and --no-coords apply to pretraining; fine-tuning keeps the "
                              "--init network")
     else:
         stats = read_info(args.data)["splits"]["train"].get("stats", {}).get("rgb", {})
-        h, w = size or (128, 160)
-        model_cfg = ModelConfig(height=h, width=w, width_mult=args.width_mult, coords=not args.no_coords,
-                                rgb_mean=stats.get("mean", [0.5] * 3), rgb_std=stats.get("std", [0.25] * 3))
+        # what is not given is ModelConfig's default
+        given: dict = {"coords": not args.no_coords}
+        if size is not None:
+            given["height"], given["width"] = size
+        if args.width_mult is not None:
+            given["width_mult"] = args.width_mult
+        for key, name in (("mean", "rgb_mean"), ("std", "rgb_std")):
+            if key in stats:
+                given[name] = stats[key]
+        model_cfg = ModelConfig(**given)
     r = train_depth(args.data, args.output, init=args.init, cfg=cfg, model_cfg=model_cfg, force=args.force,
                     max_pairs=args.max_pairs, progress=not args.quiet)
     print(r.describe())

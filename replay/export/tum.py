@@ -21,7 +21,6 @@ them: ``pose · T_base_camera`` with ``T_base_camera`` the ``base_link → camer
 from __future__ import annotations
 
 import os
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -128,10 +127,13 @@ def _fps(times: list[int], meta: dict[str, dict[str, str]]) -> int:
 def _mount_height(T_bc: np.ndarray | None, meta: dict[str, dict[str, str]]) -> float:
     if T_bc is not None:
         return float(T_bc[2, 3])
+    from replay.config import ConfigError
+    from replay.recorded import RecordedConfig
     try:
-        return float(tomllib.loads(meta["config"]["toml"])["camera"]["mount_height"])
-    except (KeyError, ValueError, TypeError, tomllib.TOMLDecodeError):
+        cfg = RecordedConfig.from_metadata(meta)
+    except ConfigError:
         return 0.0
+    return cfg.camera.mount_height if cfg is not None and cfg.recorded("camera.mount_height") else 0.0
 
 
 def camera_yaml(cam: Any, fps: int, T_bc: np.ndarray, mount_height: float, pose_frame: str,

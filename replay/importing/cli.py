@@ -6,7 +6,9 @@ import argparse
 import re
 from pathlib import Path
 
+from replay.config import choices_of
 from replay.errors import VslamError
+from replay.recorded import RecorderConfig
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -35,7 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="with --slam: a SLAM parameter (Grid/CellSize=0.1) or camera.mount_height=H "
                         "(default: SLAM defaults; the height from the source's tf or estimated from depth)")
-    p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd", help="chunk compression")
+    p.add_argument("--compression", choices=choices_of(RecorderConfig, "compression"),
+                   default=RecorderConfig().compression, help="chunk compression")
     p.add_argument("--force", action="store_true", help="replace LOG if it is a log this project wrote")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="also print the import's figures as one JSON object")
@@ -77,8 +80,9 @@ def cmd_import(args: argparse.Namespace) -> int:
     if args.set and not args.slam:
         raise VslamError("--set applies to --slam: add --slam, or drop --set")
     if overrides:  # every SLAM parameter checked before the source is read
+        from replay.slam.config import SlamConfig
         from replay.slam.replay import resolve_slam_config
-        resolve_slam_config({}, overrides)
+        resolve_slam_config(SlamConfig(), overrides)
     if not Path(args.source).exists():
         raise VslamError(f"{args.source}: no such bag or folder")
     check_output(args.output, args.force, kind="log", inputs=[args.source])

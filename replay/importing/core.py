@@ -211,9 +211,10 @@ def import_source(src: Source, out: str | Path, *, max_dt_s: float = 0.02, resiz
         """SLAM from the first frames' floor (or the given height), then the frames held for it."""
         from replay.slam import Slam
         from replay.slam.floor import estimate_floor
+        from replay.slam.config import SlamConfig
         from replay.slam.replay import resolve_slam_config
         from replay.config import dict_to_toml, to_dict
-        cfg = resolve_slam_config({}, list(slam_overrides))
+        cfg = resolve_slam_config(SlamConfig(), list(slam_overrides))
         if mount_height is not None:
             h, how = mount_height, "--set camera.mount_height"
         elif state["static_mount"] is not None:

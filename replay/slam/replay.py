@@ -11,19 +11,20 @@ divergence.
 from __future__ import annotations
 
 import json
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
+from replay.camera import PinholeCamera
 from replay.config import ConfigError, apply_overrides, dict_to_toml, from_dict, to_dict
 from replay.errors import VslamError
 from replay.log import LogReader, LogWriter
 from replay.log import types as T
 from replay.log.files import sha256_file
 from replay.log.fastcdr import value_from_cdr
+from replay.recorded import LOCALISATIONS, CameraConfig, RecordedConfig
 from replay.slam.config import SlamConfig
 from replay.slam.messages import SLAM_TOPICS, slam_messages
 from replay.log.topics import (CAMERA_INFO_TOPIC, CMD_VEL_TOPIC, DEPTH_TOPIC, GT_MAP_TOPIC, GT_POSE_TOPIC,
@@ -71,49 +72,55 @@ class ReplayResult:
     mount_height_from: str = ""
 
 
-def recorded_config(meta: dict[str, dict[str, str]], path: str) -> dict[str, Any]:
-    """The recorded configuration tree (as nested dicts) of a log.
+def recorded_config(meta: dict[str, dict[str, str]], path: str) -> RecordedConfig:
+    """The configuration a log was recorded with, typed (:class:`replay.recorded.RecordedConfig`).
+
+    An imported recording without SLAM records none: its sections are the defaults, and
+    :meth:`~replay.recorded.RecordedConfig.recorded` is false for every key.
 
     Raises:
-        ReplayError: the log holds no configuration.
+        ReplayError: the log holds no configuration, or one this version cannot read.
     """
-    if "config" not in meta and "source" in meta:
-        return {}  # an imported recording without SLAM: SLAM's defaults
     try:
-        return tomllib.loads(meta["config"]["toml"])
-    except (KeyError, tomllib.TOMLDecodeError) as err:
-        raise ReplayError(f"{path}: no recorded configuration (metadata record 'config')") from err
+        cfg = RecordedConfig.from_metadata(meta)
+    except ConfigError as err:
+        raise ReplayError(f"{path}: recorded configuration: {err}") from err
+    if cfg is None:
+        if "source" in meta:
+            return RecordedConfig()  # an imported recording without SLAM: SLAM's defaults
+        raise ReplayError(f"{path}: no recorded configuration (metadata record 'config')")
+    return cfg
 
 
 def split_mount_height(items: list[str]) -> tuple[float | None, list[str]]:
     """``camera.mount_height=H`` out of ``--set`` items; the rest are SLAM parameters.
 
     Raises:
-        ConfigError: a value that is not a height in 0.05..3 m.
+        ConfigError: a value that is not a height in the camera section's range.
     """
     h, rest = None, []
     for item in items:
         key, _, value = item.partition("=")
         if key.strip() == "camera.mount_height":
             try:
-                h = float(value)
+                v = float(value)
             except ValueError:
-                raise ConfigError(f"camera.mount_height={value!r}: not a number") from None
-            if not 0.05 <= h <= 3.0:
-                raise ConfigError(f"camera.mount_height={h:g} is outside 0.05..3 m")
+                raise ConfigError(f"camera.mount_height: expected a number, got {value.strip()!r}") from None
+            # the camera section validates it: one range, one message
+            h = from_dict(CameraConfig, {"mount_height": v}, prefix="camera.").mount_height
         else:
             rest.append(item)
     return h, rest
 
 
-def resolve_slam_config(tree: dict[str, Any], overrides: list[str]) -> SlamConfig:
+def resolve_slam_config(recorded: SlamConfig, overrides: list[str]) -> SlamConfig:
     """The recorded SLAM section with ``--set`` overrides (``Grid/CellSize=0.1`` or
     ``slam.Grid/CellSize=0.1``).
 
     Raises:
         ConfigError: an unknown SLAM parameter or a bad value, naming it.
     """
-    cfg = from_dict(SlamConfig, tree.get("slam", {}), prefix="slam.")
+    cfg = recorded
     items = [o[len("slam."):] if o.startswith("slam.") else o for o in overrides]
     for o in items:
         key = o.split("=", 1)[0].strip()
@@ -155,20 +162,26 @@ def _first_difference(a: Any, b: Any, path: str = "") -> tuple[str, Any, Any] | 
     return None
 
 
-def _mount_height(static: list, tree: dict[str, Any], log=None, camera=None, depth_topic: str = DEPTH,
-                  given: float | None = None) -> tuple[float, str]:
+def resolve_mount_height(static: list, recorded: RecordedConfig, log: LogReader | None = None,
+                         camera: PinholeCamera | None = None, depth_topic: str = DEPTH,
+                         given: float | None = None) -> tuple[float, str]:
     """The camera's height above the floor and where it came from: ``--set``, the log's
     ``/tf_static``, its recorded configuration, or (an imported recording that says
-    nothing) the floor plane in its first depth images."""
+    nothing) the floor plane in its first depth images (read from ``log``; without a log,
+    the camera section's default).
+
+    Raises:
+        ReplayError: an imported log that gives no height and shows no floor.
+    """
     if given is not None:
         return given, "--set camera.mount_height"
     for tf in static:
         if tf.parent == "base_link":
             return float(tf.matrix[2, 3]), TF_STATIC_TOPIC
-    if "mount_height" in tree.get("camera", {}):
-        return float(tree["camera"]["mount_height"]), "the recorded configuration"
-    if log is None:
-        return 1.25, "the default"
+    if recorded.recorded("camera.mount_height"):
+        return recorded.camera.mount_height, "the recorded configuration"
+    if log is None or camera is None:
+        return recorded.camera.mount_height, "the default"
     from replay.slam.floor import estimate_floor
     depths, seen = [], 0
     for m in log.messages([depth_topic]):   # every 5th of the first 200: views that differ
@@ -221,21 +234,22 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
             from replay.log import MissingTopicsError
             raise MissingTopicsError(f"{source}: missing required topic(s) {', '.join(missing)}; "
                                      f"has {', '.join(sorted(log.topics)) or 'none'}")
-        tree = recorded_config(meta, source)
+        recorded = recorded_config(meta, source)
+        tree = recorded.tree
         mono_defaults: list[str] = []
-        if depth_source is not None and tree.get("recorder", {}).get("mode", "rgbd") != "mono":
+        if depth_source is not None and recorded.recorder.mode != "mono":
             # network depth on an RGB-D log: SLAM as a monocular session runs it, under --set
             from replay.slam.config import mono_overrides
             mono_defaults = mono_overrides()
         given_height, slam_overrides = split_mount_height(list(overrides))
-        slam_cfg = resolve_slam_config(tree, mono_defaults + slam_overrides)
+        slam_cfg = resolve_slam_config(recorded.slam, mono_defaults + slam_overrides)
         camera = log.camera()
         static = log.first(TF_STATIC_TOPIC) if TF_STATIC_TOPIC in log.topics else []
-        height, height_from = _mount_height(static, tree, log, camera, given=given_height)
-        recorded_loc = tree.get("recorder", {}).get("localisation", "slam")
+        height, height_from = resolve_mount_height(static, recorded, log, camera, given=given_height)
+        recorded_loc = recorded.recorder.localisation
         loc = recorded_loc if localisation is None else localisation
-        if loc not in ("slam", "oracle"):
-            raise ConfigError(f"unknown localisation {loc!r}: valid: slam, oracle")
+        if loc not in LOCALISATIONS:
+            raise ConfigError(f"unknown localisation {loc!r}: valid: {', '.join(LOCALISATIONS)}")
         if check and loc != recorded_loc:
             raise ReplayError(f"{source} was recorded with {recorded_loc} localisation: --check replays it "
                               f"as recorded")
@@ -258,7 +272,7 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
         writer = None
         if output is not None:
             # inline: SLAM holds the GIL nearly all the time, a writer thread only takes turns with it
-            writer = LogWriter(output, chunk_seconds=float(tree.get("recorder", {}).get("chunk_seconds", 1.0)),
+            writer = LogWriter(output, chunk_seconds=recorded.recorder.chunk_seconds,
                                background=False)
             for name in COPIED_METADATA:
                 if name in meta:

@@ -207,8 +207,9 @@ def test_reader_yields_what_the_mcap_reader_yields_for_every_filter(tmp_path: Pa
     # the reader parses the recorder's sequential chunks itself: same messages, same order
     path = tmp_path / "s.mcap"
     write_sample(path, frames=40)
+    with open(path, "rb") as f:
+        assert len(make_reader(f).get_summary().chunk_indexes) >= 3
     with LogReader(path) as log:
-        assert len(log._summary.chunk_indexes) >= 3
         topics = sorted(log.topics)
     for sel, start, end in [(None, None, None), ([IMAGE, topics[0]], None, None), (None, 1_050_000_000, 2_300_000_000),
                             (IMAGE, 2_000_000_000, None), (topics[-1], None, 1_000_000_000), (None, 5, 5)]:

@@ -57,3 +57,17 @@ def test_a_report_names_its_logs_revisions_and_warns_when_they_differ(recorded_l
     assert any("2 code revisions" in x for x in w)
     assert any("this eval runs at" in x for x in w)
     assert any("1 log does not record" in x for x in w)
+
+
+def test_a_dataset_records_its_own_code_and_each_source_logs(recorded_log, tmp_path):
+    import json
+    import shutil
+
+    from replay.depth.dataset import write_dataset
+    old = tmp_path / "old.mcap"   # a log from before revisions were recorded
+    shutil.copyfile(ROOT / "tests" / "data" / "log_8e260b6.mcap", old)
+    write_dataset([recorded_log, old], tmp_path / "ds")
+    info = json.loads((tmp_path / "ds" / "info.json").read_text())
+    assert info["versions"][REVISION] == code_revision()
+    assert {Path(s["log"]).name: s["revision"] for s in info["sessions"]} == {
+        recorded_log.name: code_revision(), "old.mcap": None}

@@ -3,6 +3,8 @@
 Layout of a dataset folder (LeRobot-style: plain files and one description)::
 
     info.json                  features, counts, the split by scene, statistics, the source logs
+                               (each with the revision that recorded it), and ``versions``: the
+                               code that wrote the dataset (``vslam-explore.revision`` in a checkout)
     data/train-00000.parquet   pairs of the train scenes (then val-…, test-…)
 
 Each row is one camera frame: RGB (raw rgb8 bytes), depth (raw float32 metres,
@@ -28,6 +30,7 @@ import numpy as np
 
 from replay.depth.errors import DepthError
 from replay.depth.pairs import Pair, describe_log, find_logs, read_pairs
+from replay.log.metadata import package_versions
 
 FORMAT = "vslam-depth-pairs"
 FORMAT_VERSION = 1
@@ -276,7 +279,8 @@ def write_dataset(inputs: Sequence[str | os.PathLike[str]], out: str | os.PathLi
                 for p in read_pairs(src, stride):
                     w.add(p)
                 sessions.append({"log": str(src.path), "session": src.session, "scene": src.scene,
-                                 "mode": src.mode, "split": split_of[src.scene], "pairs": w.pairs - before})
+                                 "mode": src.mode, "split": split_of[src.scene], "pairs": w.pairs - before,
+                                 "revision": src.revision})
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix(pairs=sum(x.pairs for x in writers.values()))
@@ -323,6 +327,7 @@ def write_dataset(inputs: Sequence[str | os.PathLike[str]], out: str | os.PathLi
                 "frame": {"dtype": "int32", "shape": [1], "names": ["index of the pair in its log before stride"]},
             },
             "splits": splits, "split_by": "scene", "stats": all_stats.to_json(), "sessions": sessions,
+            "versions": package_versions(),   # the code that wrote the dataset
         }
         (tmp / "info.json").write_text(json.dumps(info, indent=1, sort_keys=True) + "\n")
         size = sum(f.stat().st_size for f in tmp.rglob("*") if f.is_file())

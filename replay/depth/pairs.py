@@ -40,6 +40,7 @@ class LogSource:
     scene: str
     session: str
     mode: str = ""
+    revision: str | None = None   # the code that recorded it (versions' vslam-explore.revision)
 
 
 def find_logs(inputs: Sequence[str | os.PathLike[str]]) -> list[Path]:
@@ -89,7 +90,8 @@ def describe_log(path: Path) -> LogSource:
         scene = path.stem
     parts = [] if sess is None else [v for v in (sess.variant, sess.mode, sess.seed) if v not in (None, "")]
     session = "/".join([str(scene), *map(str, parts)]) if parts else path.stem
-    return LogSource(path, str(scene), session, sess.mode if sess else "")
+    from replay.log.metadata import REVISION
+    return LogSource(path, str(scene), session, sess.mode if sess else "", meta.get("versions", {}).get(REVISION))
 
 
 def read_pairs(src: LogSource, stride: int = 1) -> Iterator[Pair]:

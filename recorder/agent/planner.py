@@ -319,7 +319,11 @@ class AStar:
         return out
 
     def _search(self, pm: PlanningMap, s: int, g: int, h: list[float]):
-        """(cells s..g, cost, expansions), or None when ``g`` is unreachable."""
+        """(cells s..g, cost, expansions), or None when ``g`` is unreachable.
+
+        A* over the 8-connected grid; with ``any_angle`` (Theta*), a successor also tries
+        its parent's parent when that is in sight (path 2 of Theta*).
+        """
         W, blk, res = pm.W, pm.blk, pm.resolution
         cost = pm.cost.ravel().tolist()
         nb = [(dr * W + dc, dr * W, dc, step * res) for dr, dc, step in _NBRS]
@@ -328,6 +332,8 @@ class AStar:
         closed = set()
         heap = [(h[s], 0.0, s)]
         exp = 0
+        theta, dist = self.any_angle, math.hypot
+        p = gp = pr = pc = 0
         while heap:
             _, ng, u = heapq.heappop(heap)
             if u in closed:
@@ -337,16 +343,29 @@ class AStar:
             closed.add(u)
             exp += 1
             gu, cu = gs[u], cost[u]
+            if theta:
+                p = parent[u]
+                gp = gs[p]
+                pr, pc = divmod(p, W)
             for off, orow, ocol, step in nb:
                 v = u + off
                 if blk[v] or v in closed:
                     continue
                 if orow and ocol and (blk[u + orow] or blk[u + ocol]):
                     continue
-                gv = gu + step * 0.5 * (cu + cost[v])
+                gv, pv = gu + step * 0.5 * (cu + cost[v]), u
+                if theta:
+                    f = line_of_sight(pm, p, v)
+                    if f > 0.0:  # path 2 of Theta*; kept unless path 1 is cheaper (unknown cells cost more)
+                        vr, vc = divmod(v, W)
+                        g2 = gp + dist(vr - pr, vc - pc) * res * f
+                        # Tolerances: float rounding on collinear cells, and the per-segment
+                        # unknown fraction being an average, would otherwise leave a vertex per cell.
+                        if g2 <= gv + 1e-9 or (f > 1.0 and g2 <= gv * _UNKNOWN_SLACK):
+                            gv, pv = g2, p
                 if gv < gs.get(v, math.inf):
                     gs[v] = gv
-                    parent[v] = u
+                    parent[v] = pv
                     heapq.heappush(heap, (gv + h[v], -gv, v))
         return None
 
@@ -363,49 +382,6 @@ class ThetaStar(AStar):
     def __init__(self, cfg: PlannerConfig | None = None):
         super().__init__(cfg)
         self.heuristic_weight = float(self.cfg.heuristic_weight)
-
-    def _search(self, pm: PlanningMap, s: int, g: int, h: list[float]):
-        W, blk, res = pm.W, pm.blk, pm.resolution
-        cost = pm.cost.ravel().tolist()
-        nb = [(dr * W + dc, dr * W, dc, step * res) for dr, dc, step in _NBRS]
-        gs = {s: 0.0}
-        parent = {s: s}
-        closed = set()
-        heap = [(h[s], 0.0, s)]
-        exp = 0
-        dist = math.hypot
-        while heap:
-            _, ng, u = heapq.heappop(heap)
-            if u in closed:
-                continue
-            if u == g:
-                return _cells(parent, s, g), gs[u], exp
-            closed.add(u)
-            exp += 1
-            gu, cu = gs[u], cost[u]
-            p = parent[u]
-            gp = gs[p]
-            pr, pc = divmod(p, W)
-            for off, orow, ocol, step in nb:
-                v = u + off
-                if blk[v] or v in closed:
-                    continue
-                if orow and ocol and (blk[u + orow] or blk[u + ocol]):
-                    continue
-                gv, pv = gu + step * 0.5 * (cu + cost[v]), u
-                f = line_of_sight(pm, p, v)
-                if f > 0.0:  # path 2 of Theta*; kept unless path 1 is cheaper (unknown cells cost more)
-                    vr, vc = divmod(v, W)
-                    g2 = gp + dist(vr - pr, vc - pc) * res * f
-                    # Tolerances: float rounding on collinear cells, and the per-segment
-                    # unknown fraction being an average, would otherwise leave a vertex per cell.
-                    if g2 <= gv + 1e-9 or (f > 1.0 and g2 <= gv * _UNKNOWN_SLACK):
-                        gv, pv = g2, p
-                if gv < gs.get(v, math.inf):
-                    gs[v] = gv
-                    parent[v] = pv
-                    heapq.heappush(heap, (gv + h[v], -gv, v))
-        return None
 
 
 def make_planner(cfg: PlannerConfig) -> AStar:

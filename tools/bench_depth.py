@@ -24,9 +24,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from depth_logs import record_walk
 from replay.depth import ModelConfig, PairDataset, build_model, write_dataset
 from replay.depth.infer import DepthSource

@@ -1,6 +1,6 @@
 """Benchmark ``vslam-replay import`` against rosbags reading the same bag.
 
-Writes a ROS 1 bag the way the tests do (tests/bag_samples.py: a camera driver's bgr8
+Writes a ROS 1 bag the way the tests do (tools/bag_samples.py: a camera driver's bgr8
 colour, 16UC1 depth, camera info and a motion-capture pose, 30 Hz, 640×480, render-like
 frames), then, alternating in one run, times:
 - read: rosbags' AnyReader reading and deserialising every message import uses;
@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -28,14 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
-sys.path.insert(0, str(ROOT / "tools"))
-
-from bag_samples import BagWriter  # noqa: E402
-from replay.camera import PinholeCamera  # noqa: E402
-from replay.geometry import se2_to_matrix  # noqa: E402
+from bag_samples import BagWriter
+from benchkit import python_module, run_measured
+from replay.camera import PinholeCamera
+from replay.geometry import se2_to_matrix
 
 PERIOD_NS = 33_333_333  # 30 Hz
 COMPRESSIONS = ("zstd", "lz4", "none")   # zstd: the default, as recorded logs
@@ -88,11 +83,7 @@ def time_import(bag: Path, out: Path, compression: str = "zstd") -> float:
 
 def child_rss(bag: Path, out: Path) -> float:
     """Peak RSS (MB) of ``vslam-replay import`` in a fresh process."""
-    code = ("import resource, sys; sys.path.insert(0, %r); from replay.cli import main; "
-            "rc = main(['import', %r, '-o', %r, '-q', '--force']); "
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)" % (str(ROOT), str(bag), str(out)))
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    return float(r.stdout.strip().splitlines()[-1])
+    return run_measured(python_module("replay.cli", "import", str(bag), "-o", str(out), "-q", "--force"))[1]
 
 
 def main() -> int:

@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -25,14 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer as McapWriter
 
-from mcap.reader import make_reader  # noqa: E402
-from mcap.writer import CompressionType, Writer as McapWriter  # noqa: E402
-
-from replay.log import LogReader, LogWriter, typestore  # noqa: E402
-from replay.log.types import IMAGE, schema_text  # noqa: E402
+from benchkit import run_measured
+from replay.log import LogReader, LogWriter, typestore
+from replay.log.types import IMAGE, schema_text
 
 RGB, DEPTH = "/camera/color/image_raw", "/camera/depth/image_raw"
 PERIOD_NS = 100_000_000  # 10 Hz
@@ -110,23 +107,18 @@ def timed(fn, *args) -> float:
     return time.perf_counter() - t0
 
 
-CHILD = """
-import resource, sys
-sys.path.insert(0, {root!r})
-from replay.log import LogReader
-n = 0
-with LogReader(sys.argv[1]) as log:
-    for m in log.messages():
-        n += m.value.size
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
-"""
+def read_all(path: Path) -> int:
+    """Read and decode every message of ``path`` (the reader-memory child's work)."""
+    n = 0
+    with LogReader(path) as log:
+        for m in log.messages():
+            n += m.value.size
+    return n
 
 
 def reader_rss_mb(path: Path) -> float:
     """Peak RSS (MB) of a fresh process that reads every message of ``path``."""
-    out = subprocess.run([sys.executable, "-c", CHILD.format(root=str(ROOT)), str(path)],
-                         capture_output=True, text=True, check=True)
-    return float(out.stdout.strip().splitlines()[-1])
+    return run_measured([sys.executable, str(Path(__file__).resolve()), "--read-child", str(path)])[1]
 
 
 def main() -> int:
@@ -134,7 +126,11 @@ def main() -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object on the last line")
     ap.add_argument("--seconds", type=float, default=60.0, help="session length of the timed logs")
     ap.add_argument("--repeats", type=int, default=5, help="interleaved repeats per measurement")
+    ap.add_argument("--read-child", metavar="LOG", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.read_child:
+        read_all(Path(args.read_child))
+        return 0
     n = int(args.seconds * 10)
     res: dict[str, float] = {}
     rows = []

@@ -15,15 +15,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from recorder.agent.config import PlannerConfig
 from recorder.agent.frontiers import find_frontiers

@@ -16,8 +16,6 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from replay.geometry import se2_to_matrix
 from replay.camera import PinholeCamera
 from replay.log import LogWriter, Pose

@@ -28,9 +28,6 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from replay.depth import ModelConfig, TrainConfig, evaluate_depth, read_info, train_depth, write_dataset
 from replay.depth.config import LOSS_NAMES
 

@@ -22,10 +22,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from replay.metrics.report import PAPER_NAMES, PAPER_TABLE  # noqa: E402
+from replay.metrics.report import PAPER_NAMES, PAPER_TABLE
 
 # the paper's relative coverage at 240 s (section "Results with RGB-D input"): base → orient
 DEFAULT_OUTPUT = "runs/paper"

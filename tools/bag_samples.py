@@ -2,6 +2,9 @@
 
 The frames come from a real recorded log (``frames_of``), re-encoded the way a camera
 driver publishes them: bgr8 or JPEG colour, 16UC1 millimetre or compressedDepth depth.
+
+Shared by the import tests (tests/test_import.py; pytest puts tools/ on ``sys.path``,
+pyproject.toml ``pythonpath``) and tools/bench_import.py.
 """
 
 from __future__ import annotations

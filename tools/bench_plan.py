@@ -198,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         t_prep.append(time.perf_counter() - t0)
         for sa, sb, ca, cb in _queries(pm, rng, a.queries):
             gi = pm.index_of(*sb)
-            pm._fields.pop(gi, None)
+            pm.forget_field(gi, theta.heuristic_weight)
             t0 = time.perf_counter()
             pm.field(gi, theta.heuristic_weight)
             t_field.append(time.perf_counter() - t0)

@@ -29,11 +29,11 @@ from odom_timer import OdomTimer
 def run(scene: str, width: int, duration: float, log: bool, out: Path | None, timer: OdomTimer):
     cfg = make_config("orient", [f"recorder.duration={duration}", f"camera.width={width}",
                                  f"camera.height={width * 3 // 4}"])
-    odom0 = timer.total
+    odom0 = timer.odom_s
     t0 = time.perf_counter()
     res = Session(scene, cfg, seed=0).run(out, write_log=log)
     wall = time.perf_counter() - t0
-    return res, wall, timer.total - odom0
+    return res, wall, timer.odom_s - odom0
 
 
 def main() -> None:

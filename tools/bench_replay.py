@@ -41,11 +41,11 @@ RGB, DEPTH = "/camera/color/image_raw", "/camera/depth/image_raw"
 def timed_replay(src: Path, out: Path, timer: OdomTimer) -> dict:
     from replay.slam.replay import replay_slam
     out.unlink(missing_ok=True)
-    odom0, calls0 = timer.total, timer.calls
+    odom0, calls0 = timer.odom_s, timer.frames
     t0 = time.perf_counter()
     res = replay_slam(src, out)
     wall = time.perf_counter() - t0
-    return {"wall": wall, "odom": timer.total - odom0, "odom_calls": timer.calls - calls0, "frames": res.frames}
+    return {"wall": wall, "odom": timer.odom_s - odom0, "odom_calls": timer.frames - calls0, "frames": res.frames}
 
 
 def pure_odometry(src: Path) -> dict:
@@ -55,7 +55,7 @@ def pure_odometry(src: Path) -> dict:
     from replay.log import LogReader
     from replay.slam.frames import validate_frame
     from replay.slam.odometry import Odometry, make_rgbd, pin_threads
-    from replay.slam.replay import _mount_height, recorded_config, resolve_slam_config
+    from replay.slam.replay import recorded_config, resolve_mount_height, resolve_slam_config
 
     pin_threads()
     t0 = time.perf_counter()
@@ -66,7 +66,7 @@ def pure_odometry(src: Path) -> dict:
         c = resolve_slam_config(tree, [])
         camera = log.camera()
         static = log.first("/tf_static") if "/tf_static" in log.topics else []
-        odom = Odometry(camera, _mount_height(static, tree)[0], c.odom_strategy, c.odom_depth_max,
+        odom = Odometry(camera, resolve_mount_height(static, tree)[0], c.odom_strategy, c.odom_depth_max,
                         c.odom_iterations, c.odom_planar, c.odom_fallback_iterations)
         prev, frame, eye = None, {}, np.eye(4)
         for m in log.messages([RGB, DEPTH], decode="value"):

@@ -3,39 +3,59 @@
 from __future__ import annotations
 
 import time
+from types import TracebackType
+from typing import Any
 
 
 class OdomTimer:
-    """Times the first odometry registration of each ``Slam.step`` (the tracking call).
+    """Times each ``Slam.step`` and, within it, its first ``Odometry.register`` (the tracking call).
 
-    Installing it wraps ``Odometry.register`` and ``Slam.step`` for this process;
-    ``total`` accumulates seconds and ``calls`` counts timed registrations.
+    Making one wraps ``Odometry.register`` and ``Slam.step`` for this process, until
+    :meth:`close` or the end of a ``with`` block. Over the steps that made a registration:
+    ``odom_s`` sums the tracking calls' seconds, ``registrations_s`` all their registrations'
+    (fallback method, relocalisation, loop checks), ``step_s`` the whole steps', and
+    ``frames`` counts those steps. A registration outside a step counts nowhere.
     """
 
-    def __init__(self):
-        import replay.slam.odometry as od
-        import replay.slam.slam as sl
-        self.total = 0.0
-        self.calls = 0
-        self._first = True
-        orig_register = od.Odometry.register
-        orig_step = sl.Slam.step
-        timer = self
+    def __init__(self) -> None:
+        from replay.slam.odometry import Odometry
+        from replay.slam.slam import Slam
+        self.odom_s = self.registrations_s = self.step_s = 0.0
+        self.frames = 0
+        register, step = Odometry.register, Slam.step
+        self.originals = (register, step)  # put back by close()
+        calls: list[float] = []
 
-        def register(self_, *a, **k):
-            if not timer._first:
-                return orig_register(self_, *a, **k)
-            timer._first = False
-            t0 = time.perf_counter()
+        def timed_register(odometry: Odometry, *a: Any, **kw: Any) -> Any:
+            t = time.perf_counter()
             try:
-                return orig_register(self_, *a, **k)
+                return register(odometry, *a, **kw)
             finally:
-                timer.total += time.perf_counter() - t0
-                timer.calls += 1
+                calls.append(time.perf_counter() - t)
 
-        def step(self_, *a, **k):
-            timer._first = True
-            return orig_step(self_, *a, **k)
+        def timed_step(slam: Slam, *a: Any, **kw: Any) -> Any:
+            calls.clear()
+            t = time.perf_counter()
+            out = step(slam, *a, **kw)
+            dt = time.perf_counter() - t
+            if calls:
+                self.step_s += dt
+                self.odom_s += calls[0]
+                self.registrations_s += sum(calls)
+                self.frames += 1
+            return out
 
-        od.Odometry.register = register
-        sl.Slam.step = step
+        Odometry.register, Slam.step = timed_register, timed_step
+
+    def close(self) -> None:
+        """Put the original methods back."""
+        from replay.slam.odometry import Odometry
+        from replay.slam.slam import Slam
+        Odometry.register, Slam.step = self.originals
+
+    def __enter__(self) -> OdomTimer:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()

@@ -141,6 +141,14 @@ class PlanningMap:
             self._fields[key] = f
         return f
 
+    def forget_field(self, root: int, weight: float = 1.0) -> None:
+        """Drop the cached :meth:`field` of (``root``, ``weight``): the next call computes it anew.
+
+        The planner never needs this; it lets a benchmark time the field itself
+        (tools/bench_plan.py).
+        """
+        self._fields.pop((root, weight), None)
+
     # -- endpoints -----------------------------------------------------------------
     def nearest_unblocked(self, idx: int, radius_cells: float) -> int | None:
         """The unblocked cell nearest to ``idx`` within ``radius_cells`` (ties: lowest index)."""

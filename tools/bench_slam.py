@@ -19,11 +19,12 @@ import dataclasses
 import json
 import math
 import sys
-import time
 
 import numpy as np
 from scipy import ndimage
 
+from benchkit import Stopwatch
+from odom_timer import OdomTimer
 from recorder.sim import World, ground_truth_map
 from recorder.sim.suites import load_scene
 from replay.camera import PinholeCamera
@@ -199,37 +200,21 @@ def timed_slam(cfg: SlamConfig, camera: PinholeCamera, frames) -> tuple[Slam, li
     from the identity, the default method) is timed interleaved on the same frames.
     """
     slam = Slam(cfg, camera)
-    odom = slam.odom
-    register = odom.register
-    calls: list[float] = []
-
-    def timed(*a, **kw):
-        t = time.perf_counter()
-        try:
-            return register(*a, **kw)
-        finally:
-            calls.append(time.perf_counter() - t)
-
-    odom.register = timed
-    t = {"odom": 0.0, "step": 0.0, "registrations": 0.0, "f2f": 0.0, "frames": 0}
+    f2f = 0.0
     outs = []
     prev = None
-    for k, (rgb, d) in enumerate(frames):
-        calls.clear()
-        t0 = time.perf_counter()
-        outs.append(slam.step(rgb, d, k * DT_NS))
-        t1 = time.perf_counter()
-        cur = make_rgbd(rgb, d)
-        if prev is not None and calls:
-            t["step"] += t1 - t0
-            t["odom"] += calls[0]
-            t["registrations"] += sum(calls)
-            t2 = time.perf_counter()
-            register(cur, prev, np.eye(4))
-            t["f2f"] += time.perf_counter() - t2
-            t["frames"] += 1
-        prev = cur
-    return slam, outs, t
+    with OdomTimer() as timer:  # the first frame makes no registration: it only starts the map
+        for k, (rgb, d) in enumerate(frames):
+            stepped = timer.frames
+            outs.append(slam.step(rgb, d, k * DT_NS))
+            cur = make_rgbd(rgb, d)
+            if prev is not None and timer.frames > stepped:
+                with Stopwatch() as sw:
+                    slam.odom.register(cur, prev, np.eye(4))
+                f2f += sw.seconds
+            prev = cur
+    return slam, outs, {"odom": timer.odom_s, "step": timer.step_s, "registrations": timer.registrations_s,
+                        "f2f": f2f, "frames": timer.frames}
 
 
 def _ms(totals: list[dict]) -> dict:

@@ -26,10 +26,12 @@ import math
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
+
+from benchkit import Stopwatch
+from odom_timer import OdomTimer
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = ROOT / "datasets" / "slam_large"
@@ -62,43 +64,6 @@ def cached_log(cache: Path, scene: str) -> Path:
         if r.returncode != 0:
             raise SystemExit(f"bench_slam_large: recording {scene} failed: {r.stderr.strip().splitlines()[-1:]}")
     return path
-
-
-class StepTimer:
-    """Times every ``Slam.step`` and, within it, its first registration (the tracking call)."""
-
-    def __init__(self) -> None:
-        from replay.slam.odometry import Odometry
-        from replay.slam.slam import Slam
-        self.odom_s = self.step_s = 0.0
-        self.frames = 0
-        calls: list[float] = []
-        reg, step = Odometry.register, Slam.step
-
-        def timed_register(odo, *a, **kw):
-            t = time.perf_counter()
-            try:
-                return reg(odo, *a, **kw)
-            finally:
-                calls.append(time.perf_counter() - t)
-
-        def timed_step(slam, *a, **kw):
-            calls.clear()
-            t = time.perf_counter()
-            out = step(slam, *a, **kw)
-            dt = time.perf_counter() - t
-            if calls:
-                self.step_s += dt
-                self.odom_s += calls[0]
-                self.frames += 1
-            return out
-
-        self._restore = (Odometry, reg, Slam, step)
-        Odometry.register, Slam.step = timed_register, timed_step
-
-    def close(self) -> None:
-        Odometry, reg, Slam, step = self._restore
-        Odometry.register, Slam.step = reg, step
 
 
 def _final(path: Path, topic: str):
@@ -134,13 +99,9 @@ def bench_flat(scene: str, log: Path, derived: Path, overrides: list[str]) -> di
 
     tmp = derived.with_name(f".{derived.name}.partial")
     tmp.unlink(missing_ok=True)
-    timer = StepTimer()
-    t0 = time.perf_counter()
-    try:
+    with OdomTimer() as timer, Stopwatch() as sw:
         res = replay_slam(log, tmp, overrides=overrides, localisation="slam")
-    finally:
-        timer.close()
-    wall = time.perf_counter() - t0
+    wall = sw.seconds
     os.replace(tmp, derived)
     err = trajectory_error(derived)
     iou, over = map_scores(log, derived)

@@ -15,15 +15,14 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from benchkit import Stopwatch, add_json_flag, print_json, timed
 from depth_logs import record_walk
 from replay.depth import ModelConfig, PairDataset, build_model, write_dataset
 from replay.depth.infer import DepthSource
@@ -38,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--width-mult", type=float, default=1.0)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--frames", type=int, default=48, help="frames per log (3 logs)")
-    ap.add_argument("--json", action="store_true")
+    add_json_flag(ap)
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -47,13 +46,9 @@ def main(argv: list[str] | None = None) -> int:
         tmp = Path(tmp)
         logs = [record_walk(s, tmp / f"w{i}.mcap", args.frames, i)
                 for i, s in enumerate(["bench31/03", "bench31/10", "train/02"])]
-        t0 = time.perf_counter()
-        s = write_dataset(logs, tmp / "ds", val_frac=0, test_frac=0)
-        t_ds = time.perf_counter() - t0
+        s, t_ds = timed(write_dataset, logs, tmp / "ds", val_frac=0, test_frac=0)
         cfg = ModelConfig(width_mult=args.width_mult)
-        t0 = time.perf_counter()
-        ds = PairDataset(tmp / "ds", "train", (cfg.height, cfg.width))
-        t_load = time.perf_counter() - t0
+        ds, t_load = timed(PairDataset, tmp / "ds", "train", (cfg.height, cfg.width))
     torch.manual_seed(0)
     model = build_model(cfg).to(device)
     if cl:
@@ -63,22 +58,24 @@ def main(argv: list[str] | None = None) -> int:
     gen = torch.Generator().manual_seed(0)
 
     def end_to_end() -> float:
-        n, t = 0, time.perf_counter()
-        while n < args.steps * args.batch_size:
-            for rgb, depth in ds.batches(args.batch_size, shuffle=True, generator=gen, flip=True, drop_last=True):
-                train_step(model, opt, rgb.to(device), depth.to(device), channels_last=cl)
-                n += rgb.shape[0]
-                if n >= args.steps * args.batch_size:
-                    break
-        _sync(device)
-        return n / (time.perf_counter() - t)
+        n = 0
+        with Stopwatch() as sw:
+            while n < args.steps * args.batch_size:
+                for rgb, depth in ds.batches(args.batch_size, shuffle=True, generator=gen, flip=True,
+                                             drop_last=True):
+                    train_step(model, opt, rgb.to(device), depth.to(device), channels_last=cl)
+                    n += rgb.shape[0]
+                    if n >= args.steps * args.batch_size:
+                        break
+            _sync(device)
+        return n / sw.seconds
 
     def model_only() -> float:
-        t = time.perf_counter()
-        for _ in range(args.steps):
-            train_step(model, opt, *fixed, channels_last=cl)
-        _sync(device)
-        return args.steps * args.batch_size / (time.perf_counter() - t)
+        with Stopwatch() as sw:
+            for _ in range(args.steps):
+                train_step(model, opt, *fixed, channels_last=cl)
+            _sync(device)
+        return args.steps * args.batch_size / sw.seconds
 
     model.train()
     train_step(model, opt, *fixed, channels_last=cl)  # warm-up
@@ -92,18 +89,18 @@ def main(argv: list[str] | None = None) -> int:
     frame = np.random.default_rng(0).integers(0, 256, (120, 160, 3), dtype=np.uint8)
     src(frame)
     n_inf = 30
-    t = time.perf_counter()
-    for _ in range(n_inf):
-        src(frame)
-    infer_fps = n_inf / (time.perf_counter() - t)
+    with Stopwatch() as sw:
+        for _ in range(n_inf):
+            src(frame)
+    infer_fps = n_inf / sw.seconds
     net = src.model
     x = torch.from_numpy(np.ascontiguousarray(frame[:128].transpose(2, 0, 1)))[None].to(device)
     x = torch.nn.functional.interpolate(x.float(), (cfg.height, cfg.width)).to(torch.uint8)
-    t = time.perf_counter()
-    for _ in range(n_inf):
-        net.predict(x.contiguous(memory_format=torch.channels_last) if cl else x)
-    _sync(device)
-    net_fps = n_inf / (time.perf_counter() - t)
+    with Stopwatch() as sw:
+        for _ in range(n_inf):
+            net.predict(x.contiguous(memory_format=torch.channels_last) if cl else x)
+        _sync(device)
+    net_fps = n_inf / sw.seconds
 
     res = {"loader_ratio": round(ratio, 3), "train_samples_per_s": round(float(np.median(e2e)), 2),
            "model_only_samples_per_s": round(float(np.median(mo)), 2), "infer_fps": round(infer_fps, 2),
@@ -119,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  {'inference, depth source':<28} {infer_fps:>8.1f} fps (160x120 in, batch 1)")
     print(f"  {'inference, network only':<28} {net_fps:>8.1f} fps")
     if args.json:
-        print(json.dumps(res, sort_keys=True))
+        print_json(res, sort_keys=True)
     return 0
 
 

@@ -18,17 +18,15 @@ in a child process for a short and a 10× longer bag (``import_rss_mb_short`` /
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
 from bag_samples import BagWriter
-from benchkit import python_module, run_measured
+from benchkit import Stopwatch, add_json_flag, print_json, python_module, run_measured
 from replay.camera import PinholeCamera
 from replay.geometry import se2_to_matrix
 
@@ -62,23 +60,22 @@ def write_bag(path: Path, seconds: float, width: int = 640, height: int = 480) -
 def time_read(bag: Path) -> float:
     """rosbags reading and deserialising every message import uses."""
     from rosbags.highlevel import AnyReader
-    t0 = time.perf_counter()
-    with AnyReader([bag]) as r:
+    with Stopwatch() as sw, AnyReader([bag]) as r:
         for c, _, raw in r.messages(connections=r.connections):
             r.deserialize(raw, c.msgtype)
-    return time.perf_counter() - t0
+    return sw.seconds
 
 
 def time_import(bag: Path, out: Path, compression: str = "zstd") -> float:
     from replay.importing.bag import open_bag
     from replay.importing.core import import_source
-    t0 = time.perf_counter()
-    src = open_bag(bag)
-    try:
-        import_source(src, out, compression=compression)
-    finally:
-        src.close()
-    return time.perf_counter() - t0
+    with Stopwatch() as sw:
+        src = open_bag(bag)
+        try:
+            import_source(src, out, compression=compression)
+        finally:
+            src.close()
+    return sw.seconds
 
 
 def child_rss(bag: Path, out: Path) -> float:
@@ -91,7 +88,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=60.0, help="length of the timed bag")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--rss", default="10,100", help="short and long bag lengths (s) for the RSS check")
-    ap.add_argument("--json", action="store_true", help="also print the figures as one JSON line")
+    add_json_flag(ap)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench_import_") as tmp:
         tmp = Path(tmp)
@@ -127,12 +124,12 @@ def main() -> int:
         print(f"peak RSS of import: {rss[0]:.0f} MB for {short_s:g} s, {rss[1]:.0f} MB for {long_s:g} s "
               f"(ratio {rss[1] / rss[0]:.2f})")
     if args.json:
-        print(json.dumps({"import_fps": round(n / ti, 2), "import_over_read": round(ti / tr, 3),
-                          "read_s": round(tr, 3), "import_s": round(ti, 3), "frames": n,
-                          "import_over_read_lz4": round(tis["lz4"] / tr, 3),
-                          "import_over_read_none": round(tis["none"] / tr, 3),
-                          "import_rss_mb_short": round(rss[0], 1), "import_rss_mb_long": round(rss[1], 1),
-                          "rss_seconds": [short_s, long_s]}, sort_keys=True))
+        print_json({"import_fps": round(n / ti, 2), "import_over_read": round(ti / tr, 3),
+                    "read_s": round(tr, 3), "import_s": round(ti, 3), "frames": n,
+                    "import_over_read_lz4": round(tis["lz4"] / tr, 3),
+                    "import_over_read_none": round(tis["none"] / tr, 3),
+                    "import_rss_mb_short": round(rss[0], 1), "import_rss_mb_long": round(rss[1], 1),
+                    "rss_seconds": [short_s, long_s]}, sort_keys=True)
     return 0
 
 

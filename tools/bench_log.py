@@ -15,11 +15,9 @@ a short and a 10× longer log.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +25,7 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer as McapWriter
 
-from benchkit import run_measured
+from benchkit import add_json_flag, print_json, run_measured, timed
 from replay.log import LogReader, LogWriter, typestore
 from replay.log.types import IMAGE, schema_text
 
@@ -101,12 +99,6 @@ def read_plain(path: Path, validate_crcs: bool = False) -> int:
     return n
 
 
-def timed(fn, *args) -> float:
-    t0 = time.perf_counter()
-    fn(*args)
-    return time.perf_counter() - t0
-
-
 def read_all(path: Path) -> int:
     """Read and decode every message of ``path`` (the reader-memory child's work)."""
     n = 0
@@ -123,7 +115,7 @@ def reader_rss_mb(path: Path) -> float:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", action="store_true", help="print one JSON object on the last line")
+    add_json_flag(ap)
     ap.add_argument("--seconds", type=float, default=60.0, help="session length of the timed logs")
     ap.add_argument("--repeats", type=int, default=5, help="interleaved repeats per measurement")
     ap.add_argument("--read-child", metavar="LOG", help=argparse.SUPPRESS)
@@ -142,11 +134,11 @@ def main() -> int:
             ours, plain = tmp / f"ours{w}.mcap", tmp / f"plain{w}.mcap"
             tw_o, tw_p, tr_o, tr_p, tr_c = [], [], [], [], []
             for _ in range(args.repeats):
-                tw_o.append(timed(write_ours, ours, fr, n))
-                tw_p.append(timed(write_plain, plain, fr, n))
-                tr_o.append(timed(read_ours, ours))
-                tr_p.append(timed(read_plain, ours))  # the same file, read both ways
-                tr_c.append(timed(read_plain, ours, True))
+                tw_o.append(timed(write_ours, ours, fr, n)[1])
+                tw_p.append(timed(write_plain, plain, fr, n)[1])
+                tr_o.append(timed(read_ours, ours)[1])
+                tr_p.append(timed(read_plain, ours)[1])  # the same file, read both ways
+                tr_c.append(timed(read_plain, ours, True)[1])
             mw_o, mw_p, mr_o, mr_p, mr_c = map(statistics.median, (tw_o, tw_p, tr_o, tr_p, tr_c))
             read_crc_ratios.append(mr_c / mr_o)
             write_ratios.append(mw_p / mw_o)
@@ -182,7 +174,7 @@ def main() -> int:
     print(f"reader peak RSS: {res['read_rss_mb_short']:.1f} MB for a 10 s log ({sizes[0]:.1f} MB), "
           f"{res['read_rss_mb_long']:.1f} MB for a 100 s log ({sizes[1]:.1f} MB)")
     if args.json:
-        print(json.dumps(res, sort_keys=True))
+        print_json(res, sort_keys=True)
     return 0
 
 

@@ -13,14 +13,13 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import time
 
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from benchkit import add_json_flag, print_json, timed
 from recorder.agent.config import PlannerConfig
 from recorder.agent.frontiers import find_frontiers
 from recorder.agent.planner import AStar, PlanningMap, ThetaStar
@@ -183,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="map cell size (m); 0.1 is the expand/orient planning grid, 0.05 the raw SLAM grid")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-exact", action="store_true", help="skip the visibility-graph reference")
-    ap.add_argument("--json", action="store_true", help="print one JSON object of figures last")
+    add_json_flag(ap)
     a = ap.parse_args(argv)
     rng = np.random.default_rng(a.seed)
     cfg = PlannerConfig()
@@ -193,33 +192,25 @@ def main(argv: list[str] | None = None) -> int:
     for i in range(a.maps):
         kind = "office" if i % 2 == 0 else "cluttered"
         grid = (office_map if kind == "office" else cluttered_map)(rng, a.resolution)
-        t0 = time.perf_counter()
-        pm = PlanningMap(grid, cfg.robot_radius, cfg.unknown_cost)
-        t_prep.append(time.perf_counter() - t0)
+        pm, dt = timed(PlanningMap, grid, cfg.robot_radius, cfg.unknown_cost)
+        t_prep.append(dt)
         for sa, sb, ca, cb in _queries(pm, rng, a.queries):
             gi = pm.index_of(*sb)
             pm.forget_field(gi, theta.heuristic_weight)
-            t0 = time.perf_counter()
-            pm.field(gi, theta.heuristic_weight)
-            t_field.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            pt = theta.plan(pm, sa, sb)
-            t_plan.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            pa = astar.plan(pm, sa, sb)
-            t_astar.append(time.perf_counter() - t0)
+            t_field.append(timed(pm.field, gi, theta.heuristic_weight)[1])
+            pt, dt = timed(theta.plan, pm, sa, sb)
+            t_plan.append(dt)
+            pa, dt = timed(astar.plan, pm, sa, sb)
+            t_astar.append(dt)
             ex = math.nan
             if not a.no_exact:
-                t0 = time.perf_counter()
-                ex = exact_length(pm.blocked[1:-1, 1:-1], a.resolution, ca, cb)
-                t_exact.append(time.perf_counter() - t0)
+                ex, dt = timed(exact_length, pm.blocked[1:-1, 1:-1], a.resolution, ca, cb)
+                t_exact.append(dt)
             rows[kind].append((pt.length, pa.length, ex))
         fg = _frontier_map(grid, rng)
         free = np.argwhere(fg.data == FREE)
         robot = fg.cell_to_world(*free[len(free) // 2])
-        t0 = time.perf_counter()
-        find_frontiers(fg, robot, 0.25)
-        t_front.append(time.perf_counter() - t0)
+        t_front.append(timed(find_frontiers, fg, robot, 0.25)[1])
 
     def ratios(rs, j):
         v = np.array([r[0] / r[j] for r in rs if r[j] > 0 and math.isfinite(r[j])])
@@ -246,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"exact (vis graph){ms(t_exact):7.1f} ms mean")
     if a.json:
         ra, re = allr
-        print(json.dumps({
+        print_json({
             "theta_over_exact": round(float(re.mean()), 4) if re.size else None,
             "theta_over_exact_max": round(float(re.max()), 4) if re.size else None,
             "theta_over_astar": round(float(ra.mean()), 4),
@@ -256,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
             "map_prep_ms": round(ms(t_prep), 2),
             "frontier_ms": round(ms(t_front), 2),
             "maps": a.maps, "plans": len(t_plan), "resolution": a.resolution,
-        }))
+        })
     return 0
 
 

@@ -15,25 +15,22 @@ Runs the real closed loop (sim → SLAM → agent → log) and measures, in one 
 from __future__ import annotations
 
 import argparse
-import json
-import resource
 import tempfile
-import time
 from pathlib import Path
 
+from benchkit import Stopwatch, add_json_flag, peak_rss_mb, print_json
+from odom_timer import OdomTimer
 from recorder.config import make_config
 from recorder.session import Session
-from odom_timer import OdomTimer
 
 
 def run(scene: str, width: int, duration: float, log: bool, out: Path | None, timer: OdomTimer):
     cfg = make_config("orient", [f"recorder.duration={duration}", f"camera.width={width}",
                                  f"camera.height={width * 3 // 4}"])
     odom0 = timer.odom_s
-    t0 = time.perf_counter()
-    res = Session(scene, cfg, seed=0).run(out, write_log=log)
-    wall = time.perf_counter() - t0
-    return res, wall, timer.odom_s - odom0
+    with Stopwatch() as sw:
+        res = Session(scene, cfg, seed=0).run(out, write_log=log)
+    return res, sw.seconds, timer.odom_s - odom0
 
 
 def main() -> None:
@@ -41,7 +38,7 @@ def main() -> None:
     ap.add_argument("--scene", default="bench31/03")
     ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds per session")
     ap.add_argument("--rounds", type=int, default=5, help="interleaved on/off rounds for the overhead (best of each)")
-    ap.add_argument("--json", action="store_true")
+    add_json_flag(ap)
     args = ap.parse_args()
     timer = OdomTimer()
     with tempfile.TemporaryDirectory() as tmp:
@@ -63,7 +60,7 @@ def main() -> None:
         "rtf_320": res320.duration_s / wall320,
         "step_over_render_odom": step_total / (stages["render"] + odom160),
         "log_overhead": (min(on) - min(off)) / min(off),
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "peak_rss_mb": peak_rss_mb(),
         "mb_per_min": sum(sizes) / len(sizes),
     }
     print(f"scene {args.scene}, {args.duration:g} s sessions, variant orient")
@@ -77,7 +74,7 @@ def main() -> None:
     print(f"peak RSS {out['peak_rss_mb']:.0f} MB, log {out['mb_per_min']:.1f} MB per minute at 160x120")
     print(f"session: {res160.summary()}")
     if args.json:
-        print(json.dumps({k: round(v, 4) for k, v in out.items()}))
+        print_json(out, ndigits=4)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ temporary folder, then measures, in one run:
                         with the replays, and over its register calls alone
     reader              LogReader over all messages with decode="value": MB/s and frames/s
     rss_mb_short/long   peak RSS of a fresh subprocess that replays the short / long log
-                        (ru_maxrss read inside the child)
+                        (its ru_maxrss, as the kernel reports it to the parent)
 Defaults are 4 s and 40 s on bench31/03: seed 0 there is done exploring at 40 s, so an 80 s
 recording is only 5x an 8 s one (bench31/22 ends at 46 s; bench31/31 runs 80 s but is lost
 most of the time, 319 losses).  The printed length ratio says what was got.
@@ -25,14 +25,12 @@ Goals (printed, not judged): replay_over_odom <= 1.2; memory flat in log length.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import resource
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+from benchkit import Stopwatch, add_json_flag, last_json, print_json, run_measured, timed
 from odom_timer import OdomTimer
 
 RGB, DEPTH = "/camera/color/image_raw", "/camera/depth/image_raw"
@@ -42,9 +40,7 @@ def timed_replay(src: Path, out: Path, timer: OdomTimer) -> dict:
     from replay.slam.replay import replay_slam
     out.unlink(missing_ok=True)
     odom0, calls0 = timer.odom_s, timer.frames
-    t0 = time.perf_counter()
-    res = replay_slam(src, out)
-    wall = time.perf_counter() - t0
+    res, wall = timed(replay_slam, src, out)
     return {"wall": wall, "odom": timer.odom_s - odom0, "odom_calls": timer.frames - calls0, "frames": res.frames}
 
 
@@ -58,7 +54,7 @@ def pure_odometry(src: Path) -> dict:
     from replay.slam.replay import recorded_config, resolve_mount_height, resolve_slam_config
 
     pin_threads()
-    t0 = time.perf_counter()
+    total = Stopwatch()
     reg_s = 0.0
     n = 0
     with LogReader(src) as log:
@@ -77,54 +73,46 @@ def pure_odometry(src: Path) -> dict:
             frame = {}
             cur = make_rgbd(rgb, depth)
             if prev is not None:
-                r0 = time.perf_counter()
-                odom.register(cur, prev, eye)
-                reg_s += time.perf_counter() - r0
+                reg_s += timed(odom.register, cur, prev, eye)[1]
             prev = cur
             n += 1
-    return {"wall": time.perf_counter() - t0, "register": reg_s, "frames": n}
+    return {"wall": total.seconds, "register": reg_s, "frames": n}
 
 
 def reader_throughput(src: Path) -> dict:
     from replay.log import LogReader
     size = src.stat().st_size
-    t0 = time.perf_counter()
     n = frames = 0
-    with LogReader(src) as log:
+    with Stopwatch() as sw, LogReader(src) as log:
         for m in log.messages(decode="value"):
             n += 1
             frames += m.topic == RGB
-    wall = time.perf_counter() - t0
+    wall = sw.seconds
     return {"wall": wall, "mb_s": size / 1e6 / wall, "frames_s": frames / wall, "msgs_s": n / wall,
             "mb": size / 1e6}
 
 
 def child(src: str, out: str) -> None:
-    """Replay one log in this fresh process and print wall time and peak RSS as JSON."""
+    """Replay one log in this fresh process and print its wall time as JSON (the parent reads its peak RSS)."""
     from replay.slam.replay import replay_slam
-    t0 = time.perf_counter()
-    res = replay_slam(src, out)
-    wall = time.perf_counter() - t0
-    print(json.dumps({"wall": wall, "frames": res.frames,
-                      "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}))
+    res, wall = timed(replay_slam, src, out)
+    print_json({"wall": wall, "frames": res.frames})
 
 
 def run_child(src: Path, out: Path) -> dict:
     out.unlink(missing_ok=True)
-    proc = subprocess.run([sys.executable, os.path.abspath(__file__), "--child", str(src), str(out)],
-                          capture_output=True, text=True, check=True)
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    stdout, rss_mb = run_measured([sys.executable, os.path.abspath(__file__), "--child", str(src), str(out)])
+    return {**last_json(stdout), "rss_mb": rss_mb}
 
 
 def record(scene: str, duration: float, path: Path) -> tuple[float, float]:
     from recorder.config import make_config
     from recorder.session import Session
     from replay.log import LogReader
-    t0 = time.perf_counter()
-    Session(scene, make_config("orient", [f"recorder.duration={duration:g}"]), seed=0).run(path)
-    wall = time.perf_counter() - t0
+    with Stopwatch() as sw:
+        Session(scene, make_config("orient", [f"recorder.duration={duration:g}"]), seed=0).run(path)
     with LogReader(path) as log:
-        return log.duration_s, wall
+        return log.duration_s, sw.seconds
 
 
 def main() -> None:
@@ -133,14 +121,14 @@ def main() -> None:
     ap.add_argument("--short", type=float, default=4.0, help="simulated seconds of the short log")
     ap.add_argument("--long", type=float, default=40.0, help="simulated seconds of the long log")
     ap.add_argument("--rounds", type=int, default=2, help="interleaved replay / pure-odometry rounds")
-    ap.add_argument("--json", action="store_true")
+    add_json_flag(ap)
     ap.add_argument("--child", nargs=2, metavar=("SRC", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         child(*args.child)
         return
 
-    t_start = time.perf_counter()
+    total = Stopwatch()
     timer = OdomTimer()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -181,7 +169,7 @@ def main() -> None:
         "record_long_s": rec_l,
         "child_short_s": c_short["wall"],
         "child_long_s": c_long["wall"],
-        "total_s": time.perf_counter() - t_start,
+        "total_s": total.seconds,
     }
     fr = best["frames"]
     print(f"scene {args.scene}, variant orient, 160x120; logs of {dur_s:.1f} s and {dur_l:.1f} s simulated "
@@ -217,7 +205,7 @@ def main() -> None:
           + "; pure f2f: " + ", ".join(f"{p['wall']:.2f}" for p in pures))
     print(f"total {out['total_s']:.0f} s wall")
     if args.json:
-        print(json.dumps({k: round(v, 4) for k, v in out.items()}))
+        print_json(out, ndigits=4)
 
 
 if __name__ == "__main__":

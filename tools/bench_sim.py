@@ -7,9 +7,8 @@ Both resolutions are measured interleaved in one run (machines here drift 2× be
 from __future__ import annotations
 
 import argparse
-import json
-import time
 
+from benchkit import add_json_flag, print_json, timed
 from recorder.agent.actions import Action
 from recorder.sim.suites import load_scene
 from recorder.sim.world import World
@@ -20,7 +19,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", default="bench31/29")
     ap.add_argument("--frames", type=int, default=200)
-    ap.add_argument("--json", action="store_true")
+    add_json_flag(ap)
     args = ap.parse_args()
     spec = load_scene(args.scene)
     worlds = {w: World(spec, PinholeCamera.from_hfov(w, w * 3 // 4, 90.0)) for w in (160, 320)}
@@ -30,14 +29,10 @@ def main() -> None:
     for i in range(args.frames):
         a = pattern[i % len(pattern)]
         for w, world in worlds.items():
-            t0 = time.perf_counter()
-            world.step(a)
-            t1 = time.perf_counter()
-            world.render()
-            t2 = time.perf_counter()
-            render_s[w] += t2 - t1
+            t_step = timed(world.step, a)[1]
+            render_s[w] += timed(world.render)[1]
             if w == 160:
-                step_s += t1 - t0
+                step_s += t_step
                 steps += 1
     for world in worlds.values():
         world.close()
@@ -49,7 +44,7 @@ def main() -> None:
           f"({out['render_fps_160'] / out['render_fps_320']:.2f}x slower)")
     print(f"{'action step':<18} {out['step_ms']:8.3f} ms")
     if args.json:
-        print(json.dumps({k: round(v, 3) for k, v in out.items()}))
+        print_json(out, ndigits=3)
 
 
 if __name__ == "__main__":

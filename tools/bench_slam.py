@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import sys
 
 import numpy as np
 from scipy import ndimage
 
-from benchkit import Stopwatch
+from benchkit import Stopwatch, add_json_flag, print_json
 from odom_timer import OdomTimer
 from recorder.sim import World, ground_truth_map
 from recorder.sim.suites import load_scene
@@ -226,7 +225,7 @@ def _ms(totals: list[dict]) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", action="store_true", help="print one JSON object of figures on the last line")
+    add_json_flag(ap)
     ap.add_argument("--quick", action="store_true", help="one scene, shorter timing (a smoke run)")
     ap.add_argument("--nominal-camera", action="store_true",
                     help="give SLAM the nominal intrinsics instead of the simulator's measured principal point")
@@ -278,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
         "step_over_odom_320": round(t320["step"] / t320["odom"], 3),
     }
     if args.json:
-        print(json.dumps(res))
+        print_json(res)
     return 0
 
 

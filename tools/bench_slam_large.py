@@ -21,7 +21,6 @@ Usage: python tools/bench_slam_large.py [--json] [--scenes 19,27] [--cache DIR] 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import subprocess
@@ -30,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchkit import Stopwatch
+from benchkit import Stopwatch, add_json_flag, print_json, python_module
 from odom_timer import OdomTimer
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,8 +58,8 @@ def cached_log(cache: Path, scene: str) -> Path:
     if not is_complete(path):
         cache.mkdir(parents=True, exist_ok=True)
         print(f"recording {scene} ({RECORDING_NAME}) into {path} ...", file=sys.stderr, flush=True)
-        r = subprocess.run([sys.executable, "-m", "recorder.cli", "session", "--scene", scene, *RECORDING,
-                            "-o", str(path), "--force", "-q"], capture_output=True, text=True)
+        r = subprocess.run(python_module("recorder.cli", "session", "--scene", scene, *RECORDING,
+                                         "-o", str(path), "--force", "-q"), capture_output=True, text=True)
         if r.returncode != 0:
             raise SystemExit(f"bench_slam_large: recording {scene} failed: {r.stderr.strip().splitlines()[-1:]}")
     return path
@@ -115,7 +114,7 @@ def bench_flat(scene: str, log: Path, derived: Path, overrides: list[str]) -> di
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", action="store_true", help="also print one JSON object (last line)")
+    add_json_flag(ap)
     ap.add_argument("--scenes", help="a subset of the large flats: member numbers or ids (19,27)")
     ap.add_argument("--cache", default=str(CACHE), help=f"where the recorded logs are kept (default {CACHE})")
     ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
@@ -155,7 +154,7 @@ def main() -> int:
           f"{100 * summary['over_coverage_max']:.1f} %; losses {summary['losses_total']}; "
           f"{step:.1f} ms/frame, {summary['step_over_odom_160']:.2f}x the odometry call")
     if args.json:
-        print(json.dumps(summary, sort_keys=True))
+        print_json(summary, sort_keys=True)
     return 0
 
 

@@ -25,36 +25,32 @@ Figures:
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
-import sys
 import tempfile
-import time
 from pathlib import Path
 
 os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
 
+from benchkit import Stopwatch, add_json_flag, print_json, python_module, timed
 from recorder.sweep import make_jobs, run_sweep
 
 
 def direct(jobs, out: Path) -> float:
     """The jobs' sessions run one after another, one subprocess each (same argv as run_job)."""
     out.mkdir(parents=True)
-    t0 = time.perf_counter()
-    for job in jobs:
-        argv = [sys.executable, "-m", "recorder.cli", "session", "--scene", job.scene, "--variant", job.variant,
-                "--mode", job.mode, "--duration", repr(job.duration), "--seed", str(job.seed),
-                "-o", str(out / job.name), "--force", "-q"]
-        subprocess.run(argv, capture_output=True, text=True, check=True)
-    return time.perf_counter() - t0
+    with Stopwatch() as sw:
+        for job in jobs:
+            argv = python_module("recorder.cli", "session", "--scene", job.scene, "--variant", job.variant,
+                                 "--mode", job.mode, "--duration", repr(job.duration), "--seed", str(job.seed),
+                                 "-o", str(out / job.name), "--force", "-q")
+            subprocess.run(argv, capture_output=True, text=True, check=True)
+    return sw.seconds
 
 
 def swept(jobs, out: Path, **kw) -> float:
     out.mkdir(parents=True)
-    t0 = time.perf_counter()
-    res = run_sweep(jobs, out, progress=False, **kw)
-    wall = time.perf_counter() - t0
+    res, wall = timed(run_sweep, jobs, out, progress=False, **kw)
     if res.count("done") != len(jobs):
         bad = [r for r in res.results if r.status != "done"]
         raise SystemExit(f"sweep {kw}: {len(bad)} jobs not done: {bad[0].name}: {bad[0].error}")
@@ -66,11 +62,11 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=8, help="sessions per sweep (scenes bench31/01..N)")
     ap.add_argument("--duration", type=float, default=4.0, help="simulated seconds per session")
     ap.add_argument("--no-warm-ray", action="store_true", help="skip the run on an already started Ray")
-    ap.add_argument("--json", action="store_true")
+    add_json_flag(ap)
     args = ap.parse_args()
     scenes = [f"bench31/{i:02d}" for i in range(1, args.jobs + 1)]
     jobs = make_jobs(scenes, ["orient"], 1, duration=args.duration)
-    t_start = time.perf_counter()
+    total = Stopwatch()
     w: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -81,15 +77,11 @@ def main() -> None:
         w["local2b"] = swept(jobs, tmp / "local2b", workers=2)
         if not args.no_warm_ray:
             import ray
-            t0 = time.perf_counter()
-            ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-            w["ray_init"] = time.perf_counter() - t0
+            w["ray_init"] = timed(ray.init, num_cpus=2, include_dashboard=False, log_to_driver=False)[1]
             try:
                 w["ray2_warm"] = swept(jobs, tmp / "ray2warm", workers=2, backend="ray")
             finally:
-                t0 = time.perf_counter()
-                ray.shutdown()
-                w["ray_shutdown"] = time.perf_counter() - t0
+                w["ray_shutdown"] = timed(ray.shutdown)[1]
     local2 = (w["local2a"] + w["local2b"]) / 2
     out = {
         "speedup_2_over_1": w["local1"] / local2,
@@ -100,7 +92,7 @@ def main() -> None:
         **{f"{k}_s": v for k, v in w.items()},
         "local2_mean_s": local2,
         "per_job_direct_s": w["direct"] / len(jobs),
-        "total_s": time.perf_counter() - t_start,
+        "total_s": total.seconds,
     }
     print(f"{len(jobs)} sessions of {args.duration:g} s simulated (scenes {scenes[0]}..{scenes[-1]}, variant orient), "
           f"each run into a fresh folder; one subprocess per session on every side")
@@ -123,7 +115,7 @@ def main() -> None:
     print(f"load average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs; "
           f"total {out['total_s']:.0f} s")
     if args.json:
-        print(json.dumps({k: round(v, 4) for k, v in out.items()}))
+        print_json(out, ndigits=4)
 
 
 if __name__ == "__main__":

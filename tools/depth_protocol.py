@@ -25,9 +25,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
+from benchkit import Stopwatch, add_json_flag, print_json
 from replay.depth import ModelConfig, TrainConfig, evaluate_depth, read_info, train_depth, write_dataset
 from replay.depth.config import LOSS_NAMES
 
@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--explore", action="store_true", help="also run mono vs RGB-D sessions on the held-out scenes")
     ap.add_argument("--duration", type=float, default=240.0, help="session length for --explore (s)")
     ap.add_argument("--variant", default="orient", help="exploration variant for --explore")
-    ap.add_argument("--json", action="store_true", help="print the results as one JSON object last")
+    add_json_flag(ap, help="also print the results as one JSON object, the last line of the output")
     args = ap.parse_args(argv)
     from recorder.sim.suites import load_suite
 
@@ -112,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     # values the same inputs reproduce; a resumed run keeps the times of the steps it skipped
     tpath = out / "timings.json"
     timings = json.loads(tpath.read_text()) if tpath.exists() else {}
-    t0 = time.perf_counter()
+    sw = Stopwatch()
     if args.train_logs:
         train_logs = sorted(Path(args.train_logs).rglob("*.mcap"))
     else:
@@ -123,9 +123,9 @@ def main(argv: list[str] | None = None) -> int:
     else:
         bench_logs = _logs([r.id for r in load_suite("bench31")], out / "logs" / "bench31", args.frames, 0)
     if not (args.train_logs and args.bench_logs):
-        timings["logs_s"] = round(time.perf_counter() - t0, 2)
+        timings["logs_s"] = round(sw.seconds, 2)
 
-    t0 = time.perf_counter()
+    sw = Stopwatch()
     ds = {"pretrain": out / "data_pretrain", "finetune": out / "data_finetune", "heldout": out / "data_heldout"}
     built = not all(p.exists() for p in ds.values())
     if not ds["pretrain"].exists():
@@ -137,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         write_dataset(_select(bench_logs, set(heldout), keep=True), ds["heldout"], stride=args.stride,
                       val_frac=0, test_frac=1, progress=True)
     if built:
-        timings["datasets_s"] = round(time.perf_counter() - t0, 2)
+        timings["datasets_s"] = round(sw.seconds, 2)
 
     h, w = (int(v) for v in args.size.lower().split("x"))
     pre, fine = out / "pretrained.pt", out / "finetuned.pt"
@@ -183,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"coverage at {e['duration_s']:g} s: mono {e['mean']['mono']:.1%} vs RGB-D {e['mean']['rgbd']:.1%} "
               f"(ratio {e['ratio']:.2f}; goal >= 0.85)")
     if args.json:
-        print(json.dumps(results, sort_keys=True))
+        print_json(results, sort_keys=True)
     return 0
 
 

@@ -15,17 +15,19 @@ dataset split (true depth within Grid/RangeMax):
 
 Usage:
     python tools/mono_floor.py DATA CKPT [--split test] [--mount-height 1.25] [--json]
+
+With --json the table is followed by one line of JSON, the figures, as the benchmarks do.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from benchkit import add_json_flag, print_json
 BANDS = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4)
 
 
@@ -83,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--split", default="test")
     ap.add_argument("--mount-height", type=float, default=1.25, help="camera height above the floor (m)")
     ap.add_argument("--range-max", type=float, default=4.0, help="Grid/RangeMax (m)")
-    ap.add_argument("--json", action="store_true")
+    add_json_flag(ap)
     args = ap.parse_args(argv)
     from replay.depth.errors import DepthError
     try:
@@ -91,14 +93,13 @@ def main(argv: list[str] | None = None) -> int:
     except DepthError as err:
         print(f"mono_floor: error: {err}", file=sys.stderr)
         return 2
-    if args.json:
-        print(json.dumps(res, indent=2))
-        return 0
     print(f"{res['frames']} frames, {res['floor_pixels']} floor pixels: floor depth AbsRel "
           f"{res['floor_absrel']:.3f}, 90th percentile {res['floor_relerr_p90']:.3f}")
     print("Grid/MinGroundHeight  floor→obstacle %  obstacles kept %")
     for b in res["bands"]:
         print(f"{b['min_ground_height']:20.2f}  {b['floor_to_obstacle_pct']:16.2f}  {b['obstacles_kept_pct']:16.2f}")
+    if args.json:
+        print_json(res)
     return 0
 
 

@@ -11,7 +11,8 @@ Usage:
    on the held-out scenes, beside the same scenes in RGB-D.
 3. ``vslam-replay eval`` over both.
 4. ``docs/results.md`` and its small PNGs, every number computed from the report files
-   (the paper's own figures are quoted from its Table 1 and text).
+   (the paper's own figures are quoted from its Table 1 and text); its one hand-written part,
+   the discussion of why, is tools/results_discussion.md, included as it stands.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ DEFAULT_DEPTH_RESULTS, DEFAULT_DEPTH_DATA = "out/depth/results.json", "out/depth
 PAPER_MONO = (44, 77)  # the paper's monocular vs RGB-D relative coverage at 240 s, %
 PAPER_COVERAGE_240 = {"small": {"base": 0.94, "bump": 0.97}, "large": {"base": 0.78, "bump": 0.80,
                                                                        "expand": 0.84, "orient": 0.84}}
+DISCUSSION = Path(__file__).with_name("results_discussion.md")  # the hand-written discussion (no numbers)
 
 
 def _run(argv: list[str]) -> None:
@@ -162,7 +164,7 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
           "![gains, large scenes](results/coverage_gains_large.png)", "",
           "## Which effects reproduce", ""]
     L += _effects(rgbd)
-    L += ["", DISCUSSION]
+    L += ["", DISCUSSION.read_text(encoding="utf-8").rstrip("\n")]
     L += ["", "## Monocular mode", ""]
     if mono:
         for k, e in mono.items():
@@ -230,49 +232,6 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
                  f"{_pct(r['coverage_aligned'])} | {fin} | {r['losses']} | {bumps} | {r['path_length_m']:.1f} |")
     (docs / "results.md").write_text("\n".join(x for x in L if x is not None) + "\n")
     print(f"wrote {docs / 'results.md'}")
-
-
-DISCUSSION = """Why, as far as we can tell (this paragraph is the one hand-written part; it holds no numbers):
-
-- The small flats are where the enhancements show most clearly here: each one finishes more of
-  them, and sooner. Orient explores almost every small flat to the end.
-- Two faults of the exploration loop, not of the method, made base and bump report exploration
-  done in small flats with a room still unseen, and they are fixed in the runs above. The path
-  follower turned left and right on the spot until the progress timeout: SLAM's position moves
-  by millimetres while the robot turns, and the planner's path from there started alternately
-  with two points on either side of the heading (bench31/12, base). A turn in place now keeps
-  the point it started toward. And a goal that one replan could not reach was blacklisted at
-  once, so a wall drawn across a doorway for a single map update hid the frontier behind it for
-  good; such a goal is now dropped and the frontiers are ranked again, and it is blacklisted
-  only when another goal can be reached (explore_lite's rule).
-- Bump detection does what the paper built it for. In several large flats the base robot runs
-  into an obstacle that its map does not hold where the body meets it, and pushes against it
-  for minutes, often until the session ends: the logged true pose stands still while forward is
-  commanded (one bump, a short path). With the detector it marks the spot, turns away and goes
-  on, so it covers more of the large flats than base.
-- Obstacle expanding, and orient stacked on it, collide far less often (the bumps column). But
-  in large flats, pooling to 0.1 m and growing the obstacles by a cell breaks the long frontiers
-  along noisy walls into pieces shorter than the minimum frontier size. The explorer then runs
-  out of frontiers and reports exploration done while rooms are still unseen (replaying
-  bench31/22's logged map through the explorer finds only such pieces at the end). So in large
-  flats they cover less than bump alone, where the paper has them ahead.
-- Tracking losses do not fall with the enhancements here as the paper's do. Orient loses track
-  most often, in the large flats, spread over most of them; I have not traced why. Our SLAM
-  loses track on turns in long striped corridors of the large flats, where RTAB-Map with its
-  feature odometry, in the paper's Habitat scenes, fails in other places. Our count is of loss
-  events as our SLAM defines them (a relapse within a second of a relocalisation is the same
-  event).
-- The average finish time counts an unfinished session at its full length, as the paper's does,
-  so it follows the finished count.
-- Large-scene coverage is below the paper's for every variant. Wrong registrations on turns in
-  long corridors rotate parts of the map in the largest flats and hide frontiers behind ghost
-  walls; the drift-aware columns (aligned coverage, IoU) show where.
-- With one repeat per scene, differences of one scene are within noise.
-- Monocular mode: SLAM runs with the monocular defaults (planar photometric odometry, looser
-  depth thresholds, a higher floor band and an edge filter for the grid; docs/slam.md). Relative
-  coverage counts every known cell, and predicted depth also fills in space that is not there
-  (beyond walls, in small flats above all), so the aligned coverage is the fairer comparison.
-  The network was trained at the scale a CPU affords here (docs/depth.md)."""
 
 
 def _effects(rgbd: dict) -> list[str]:

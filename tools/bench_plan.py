@@ -26,6 +26,7 @@ from recorder.agent.planner import AStar, PlanningMap, ThetaStar
 from replay.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 
 SIDE = 15.8  # m: 15.8² ≈ 250 m²
+WALL = 0.1   # m: wall thickness
 
 
 # -- maps ------------------------------------------------------------------------
@@ -36,13 +37,19 @@ def _box(data, res, x0, y0, x1, y1, val=OCCUPIED):
     data[r0:r1, c0:c1] = val
 
 
-def office_map(rng: np.random.Generator, res: float) -> OccupancyGrid:
-    """Rooms from recursive wall splits, 0.9 m doorways, a few pieces of furniture."""
+def _walled_floor(res: float) -> np.ndarray:
+    """A free SIDE × SIDE floor inside walls WALL thick, as grid data."""
     n = int(round(SIDE / res))
     data = np.full((n, n), FREE, np.int8)
-    t = 0.1
-    for b in ((0, 0, SIDE, t), (0, SIDE - t, SIDE, SIDE), (0, 0, t, SIDE), (SIDE - t, 0, SIDE, SIDE)):
+    for b in ((0, 0, SIDE, WALL), (0, SIDE - WALL, SIDE, SIDE), (0, 0, WALL, SIDE), (SIDE - WALL, 0, SIDE, SIDE)):
         _box(data, res, *b)
+    return data
+
+
+def office_map(rng: np.random.Generator, res: float) -> OccupancyGrid:
+    """Rooms from recursive wall splits, 0.9 m doorways, a few pieces of furniture."""
+    data = _walled_floor(res)
+    t = WALL
     rooms = []
 
     def split(x0, y0, x1, y1, depth):
@@ -79,11 +86,7 @@ def office_map(rng: np.random.Generator, res: float) -> OccupancyGrid:
 
 def cluttered_map(rng: np.random.Generator, res: float) -> OccupancyGrid:
     """One open floor with 25–45 boxes of 0.2–1.2 m."""
-    n = int(round(SIDE / res))
-    data = np.full((n, n), FREE, np.int8)
-    t = 0.1
-    for b in ((0, 0, SIDE, t), (0, SIDE - t, SIDE, SIDE), (0, 0, t, SIDE), (SIDE - t, 0, SIDE, SIDE)):
-        _box(data, res, *b)
+    data = _walled_floor(res)
     for _ in range(rng.integers(25, 46)):
         w, h = rng.uniform(0.2, 1.2, size=2)
         x, y = rng.uniform(0.5, SIDE - 0.5 - w), rng.uniform(0.5, SIDE - 0.5 - h)

@@ -1,0 +1,76 @@
+"""tools/: the benchmarks' shared helper (tools/benchkit.py) and the rules every tool keeps."""
+
+from __future__ import annotations
+
+import ast
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import benchkit
+
+TOOLS = Path(__file__).resolve().parents[1] / "tools"
+
+
+def test_print_json_is_one_line_rounded_in_the_order_asked(capsys):
+    benchkit.print_json({"b": 1.23456, "a": {"x": [1, 2]}, "n": 3, "ok": True, "s": "x\ny"}, ndigits=2)
+    benchkit.print_json({"b": 1, "a": 2}, sort_keys=True)
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 2
+    assert json.loads(lines[0]) == {"b": 1.23, "a": {"x": [1, 2]}, "n": 3, "ok": True, "s": "x\ny"}
+    assert list(json.loads(lines[0])) == ["b", "a", "n", "ok", "s"]
+    assert lines[1] == '{"a": 2, "b": 1}'
+    assert benchkit.last_json("a table\n" + lines[1] + "\n") == {"a": 2, "b": 1}
+
+
+def test_run_measured_gives_the_childs_output_and_peak_rss():
+    code = "import sys; b = bytearray(200 * 2**20); b[::4096] = b'x' * len(b[::4096]); print('done')"
+    out, rss_mb = benchkit.run_measured([sys.executable, "-c", code])
+    assert out == "done\n"
+    assert 200 < rss_mb < 2000
+    with pytest.raises(subprocess.CalledProcessError) as err:
+        benchkit.run_measured([sys.executable, "-c", "import sys; sys.exit('no')"])
+    assert err.value.returncode == 1 and "no" in err.value.stderr
+
+
+def test_stopwatch_times_its_block_and_runs_on_without_one():
+    with benchkit.Stopwatch() as sw:
+        sum(range(1000))
+    first = sw.seconds
+    assert 0 < first == sw.seconds  # stopped at the end of the block
+    total = benchkit.Stopwatch()
+    assert 0 <= total.seconds <= total.seconds
+    assert benchkit.timed(sum, [1, 2])[0] == 3
+
+
+def _tool_sources() -> list[tuple[str, ast.Module]]:
+    return [(p.name, ast.parse(p.read_text(encoding="utf-8"))) for p in sorted(TOOLS.glob("*.py"))]
+
+
+def test_no_tool_edits_sys_path_or_reaches_into_private_names():
+    found = []
+    for name, tree in _tool_sources():
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and node.attr == "path" and ast.unparse(node.value) == "sys":
+                found.append(f"{name}:{node.lineno}: sys.path")
+            elif isinstance(node, ast.Constant) and isinstance(node.value, str) and (
+                    "sys.path.insert" in node.value or "sys.path.append" in node.value):
+                found.append(f"{name}:{node.lineno}: sys.path edited in a code string")
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] in ("replay", "recorder"):
+                found += [f"{name}:{node.lineno}: imports {a.name}" for a in node.names if a.name.startswith("_")]
+            elif (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
+                  and ast.unparse(node.value) != "self"):
+                found.append(f"{name}:{node.lineno}: {ast.unparse(node)}")
+    assert not found, "\n".join(found)
+
+
+def test_a_benchmark_prints_its_figures_as_one_json_line_last():
+    r = subprocess.run([sys.executable, str(TOOLS / "bench_plan.py"), "--maps", "2", "--queries", "1", "--no-exact",
+                        "--json"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    figures = benchkit.last_json(r.stdout)
+    assert {"theta_over_astar", "plan_ms", "plan_with_field_ms", "map_prep_ms", "frontier_ms"} <= set(figures)
+    assert figures["maps"] == 2

@@ -74,3 +74,21 @@ def test_a_benchmark_prints_its_figures_as_one_json_line_last():
     figures = benchkit.last_json(r.stdout)
     assert {"theta_over_astar", "plan_ms", "plan_with_field_ms", "map_prep_ms", "frontier_ms"} <= set(figures)
     assert figures["maps"] == 2
+
+
+def test_a_planning_map_forgets_one_field_when_asked():
+    """bench_plan times a distance field itself: PlanningMap.forget_field drops the cached one."""
+    import numpy as np
+
+    from recorder.agent.planner import PlanningMap
+    from replay.grid import FREE, OccupancyGrid
+
+    pm = PlanningMap(OccupancyGrid(np.full((20, 20), FREE, np.int8), 0.1, (0.0, 0.0)))
+    root = pm.index_of(1.0, 1.0)
+    f = pm.field(root, 0.98)
+    assert pm.field(root, 0.98) is f
+    pm.forget_field(root, 1.0)          # another weight's field: this one stays
+    assert pm.field(root, 0.98) is f
+    pm.forget_field(root, 0.98)
+    g = pm.field(root, 0.98)
+    assert g is not f and g == f

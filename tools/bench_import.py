@@ -1,6 +1,6 @@
 """Benchmark ``vslam-replay import`` against rosbags reading the same bag.
 
-Writes a ROS 1 bag the way the tests do (tests/bag_samples.py: a camera driver's bgr8
+Writes a ROS 1 bag the way the tests do (tools/bag_samples.py: a camera driver's bgr8
 colour, 16UC1 depth, camera info and a motion-capture pose, 30 Hz, 640×480, render-like
 frames), then, alternating in one run, times:
 - read: rosbags' AnyReader reading and deserialising every message import uses;
@@ -18,24 +18,17 @@ in a child process for a short and a 10× longer bag (``import_rss_mb_short`` /
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
-sys.path.insert(0, str(ROOT / "tools"))
-
-from bag_samples import BagWriter  # noqa: E402
-from replay.camera import PinholeCamera  # noqa: E402
-from replay.geometry import se2_to_matrix  # noqa: E402
+from bag_samples import BagWriter
+from benchkit import Stopwatch, add_json_flag, print_json, python_module, run_measured
+from replay.camera import PinholeCamera
+from replay.geometry import se2_to_matrix
 
 PERIOD_NS = 33_333_333  # 30 Hz
 COMPRESSIONS = ("zstd", "lz4", "none")   # zstd: the default, as recorded logs
@@ -67,32 +60,27 @@ def write_bag(path: Path, seconds: float, width: int = 640, height: int = 480) -
 def time_read(bag: Path) -> float:
     """rosbags reading and deserialising every message import uses."""
     from rosbags.highlevel import AnyReader
-    t0 = time.perf_counter()
-    with AnyReader([bag]) as r:
+    with Stopwatch() as sw, AnyReader([bag]) as r:
         for c, _, raw in r.messages(connections=r.connections):
             r.deserialize(raw, c.msgtype)
-    return time.perf_counter() - t0
+    return sw.seconds
 
 
 def time_import(bag: Path, out: Path, compression: str = "zstd") -> float:
     from replay.importing.bag import open_bag
     from replay.importing.core import import_source
-    t0 = time.perf_counter()
-    src = open_bag(bag)
-    try:
-        import_source(src, out, compression=compression)
-    finally:
-        src.close()
-    return time.perf_counter() - t0
+    with Stopwatch() as sw:
+        src = open_bag(bag)
+        try:
+            import_source(src, out, compression=compression)
+        finally:
+            src.close()
+    return sw.seconds
 
 
 def child_rss(bag: Path, out: Path) -> float:
     """Peak RSS (MB) of ``vslam-replay import`` in a fresh process."""
-    code = ("import resource, sys; sys.path.insert(0, %r); from replay.cli import main; "
-            "rc = main(['import', %r, '-o', %r, '-q', '--force']); "
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)" % (str(ROOT), str(bag), str(out)))
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    return float(r.stdout.strip().splitlines()[-1])
+    return run_measured(python_module("replay.cli", "import", str(bag), "-o", str(out), "-q", "--force"))[1]
 
 
 def main() -> int:
@@ -100,7 +88,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=60.0, help="length of the timed bag")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--rss", default="10,100", help="short and long bag lengths (s) for the RSS check")
-    ap.add_argument("--json", action="store_true", help="also print the figures as one JSON line")
+    add_json_flag(ap)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench_import_") as tmp:
         tmp = Path(tmp)
@@ -136,12 +124,12 @@ def main() -> int:
         print(f"peak RSS of import: {rss[0]:.0f} MB for {short_s:g} s, {rss[1]:.0f} MB for {long_s:g} s "
               f"(ratio {rss[1] / rss[0]:.2f})")
     if args.json:
-        print(json.dumps({"import_fps": round(n / ti, 2), "import_over_read": round(ti / tr, 3),
-                          "read_s": round(tr, 3), "import_s": round(ti, 3), "frames": n,
-                          "import_over_read_lz4": round(tis["lz4"] / tr, 3),
-                          "import_over_read_none": round(tis["none"] / tr, 3),
-                          "import_rss_mb_short": round(rss[0], 1), "import_rss_mb_long": round(rss[1], 1),
-                          "rss_seconds": [short_s, long_s]}, sort_keys=True))
+        print_json({"import_fps": round(n / ti, 2), "import_over_read": round(ti / tr, 3),
+                    "read_s": round(tr, 3), "import_s": round(ti, 3), "frames": n,
+                    "import_over_read_lz4": round(tis["lz4"] / tr, 3),
+                    "import_over_read_none": round(tis["none"] / tr, 3),
+                    "import_rss_mb_short": round(rss[0], 1), "import_rss_mb_long": round(rss[1], 1),
+                    "rss_seconds": [short_s, long_s]}, sort_keys=True)
     return 0
 
 

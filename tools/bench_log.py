@@ -15,24 +15,19 @@ a short and a 10× longer log.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer as McapWriter
 
-from mcap.reader import make_reader  # noqa: E402
-from mcap.writer import CompressionType, Writer as McapWriter  # noqa: E402
-
-from replay.log import LogReader, LogWriter, typestore  # noqa: E402
-from replay.log.types import IMAGE, schema_text  # noqa: E402
+from benchkit import add_json_flag, print_json, run_measured, timed
+from replay.log import LogReader, LogWriter, typestore
+from replay.log.types import IMAGE, schema_text
 
 RGB, DEPTH = "/camera/color/image_raw", "/camera/depth/image_raw"
 PERIOD_NS = 100_000_000  # 10 Hz
@@ -104,37 +99,30 @@ def read_plain(path: Path, validate_crcs: bool = False) -> int:
     return n
 
 
-def timed(fn, *args) -> float:
-    t0 = time.perf_counter()
-    fn(*args)
-    return time.perf_counter() - t0
-
-
-CHILD = """
-import resource, sys
-sys.path.insert(0, {root!r})
-from replay.log import LogReader
-n = 0
-with LogReader(sys.argv[1]) as log:
-    for m in log.messages():
-        n += m.value.size
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
-"""
+def read_all(path: Path) -> int:
+    """Read and decode every message of ``path`` (the reader-memory child's work)."""
+    n = 0
+    with LogReader(path) as log:
+        for m in log.messages():
+            n += m.value.size
+    return n
 
 
 def reader_rss_mb(path: Path) -> float:
     """Peak RSS (MB) of a fresh process that reads every message of ``path``."""
-    out = subprocess.run([sys.executable, "-c", CHILD.format(root=str(ROOT)), str(path)],
-                         capture_output=True, text=True, check=True)
-    return float(out.stdout.strip().splitlines()[-1])
+    return run_measured([sys.executable, str(Path(__file__).resolve()), "--read-child", str(path)])[1]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", action="store_true", help="print one JSON object on the last line")
+    add_json_flag(ap)
     ap.add_argument("--seconds", type=float, default=60.0, help="session length of the timed logs")
     ap.add_argument("--repeats", type=int, default=5, help="interleaved repeats per measurement")
+    ap.add_argument("--read-child", metavar="LOG", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.read_child:
+        read_all(Path(args.read_child))
+        return 0
     n = int(args.seconds * 10)
     res: dict[str, float] = {}
     rows = []
@@ -146,11 +134,11 @@ def main() -> int:
             ours, plain = tmp / f"ours{w}.mcap", tmp / f"plain{w}.mcap"
             tw_o, tw_p, tr_o, tr_p, tr_c = [], [], [], [], []
             for _ in range(args.repeats):
-                tw_o.append(timed(write_ours, ours, fr, n))
-                tw_p.append(timed(write_plain, plain, fr, n))
-                tr_o.append(timed(read_ours, ours))
-                tr_p.append(timed(read_plain, ours))  # the same file, read both ways
-                tr_c.append(timed(read_plain, ours, True))
+                tw_o.append(timed(write_ours, ours, fr, n)[1])
+                tw_p.append(timed(write_plain, plain, fr, n)[1])
+                tr_o.append(timed(read_ours, ours)[1])
+                tr_p.append(timed(read_plain, ours)[1])  # the same file, read both ways
+                tr_c.append(timed(read_plain, ours, True)[1])
             mw_o, mw_p, mr_o, mr_p, mr_c = map(statistics.median, (tw_o, tw_p, tr_o, tr_p, tr_c))
             read_crc_ratios.append(mr_c / mr_o)
             write_ratios.append(mw_p / mw_o)
@@ -186,7 +174,7 @@ def main() -> int:
     print(f"reader peak RSS: {res['read_rss_mb_short']:.1f} MB for a 10 s log ({sizes[0]:.1f} MB), "
           f"{res['read_rss_mb_long']:.1f} MB for a 100 s log ({sizes[1]:.1f} MB)")
     if args.json:
-        print(json.dumps(res, sort_keys=True))
+        print_json(res, sort_keys=True)
     return 0
 
 

@@ -16,14 +16,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import sys
-import time
 
 import numpy as np
 from scipy import ndimage
 
+from benchkit import Stopwatch, add_json_flag, print_json
+from odom_timer import OdomTimer
 from recorder.sim import World, ground_truth_map
 from recorder.sim.suites import load_scene
 from replay.camera import PinholeCamera
@@ -199,37 +199,21 @@ def timed_slam(cfg: SlamConfig, camera: PinholeCamera, frames) -> tuple[Slam, li
     from the identity, the default method) is timed interleaved on the same frames.
     """
     slam = Slam(cfg, camera)
-    odom = slam.odom
-    register = odom.register
-    calls: list[float] = []
-
-    def timed(*a, **kw):
-        t = time.perf_counter()
-        try:
-            return register(*a, **kw)
-        finally:
-            calls.append(time.perf_counter() - t)
-
-    odom.register = timed
-    t = {"odom": 0.0, "step": 0.0, "registrations": 0.0, "f2f": 0.0, "frames": 0}
+    f2f = 0.0
     outs = []
     prev = None
-    for k, (rgb, d) in enumerate(frames):
-        calls.clear()
-        t0 = time.perf_counter()
-        outs.append(slam.step(rgb, d, k * DT_NS))
-        t1 = time.perf_counter()
-        cur = make_rgbd(rgb, d)
-        if prev is not None and calls:
-            t["step"] += t1 - t0
-            t["odom"] += calls[0]
-            t["registrations"] += sum(calls)
-            t2 = time.perf_counter()
-            register(cur, prev, np.eye(4))
-            t["f2f"] += time.perf_counter() - t2
-            t["frames"] += 1
-        prev = cur
-    return slam, outs, t
+    with OdomTimer() as timer:  # the first frame makes no registration: it only starts the map
+        for k, (rgb, d) in enumerate(frames):
+            stepped = timer.frames
+            outs.append(slam.step(rgb, d, k * DT_NS))
+            cur = make_rgbd(rgb, d)
+            if prev is not None and timer.frames > stepped:
+                with Stopwatch() as sw:
+                    slam.odom.register(cur, prev, np.eye(4))
+                f2f += sw.seconds
+            prev = cur
+    return slam, outs, {"odom": timer.odom_s, "step": timer.step_s, "registrations": timer.registrations_s,
+                        "f2f": f2f, "frames": timer.frames}
 
 
 def _ms(totals: list[dict]) -> dict:
@@ -241,7 +225,7 @@ def _ms(totals: list[dict]) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", action="store_true", help="print one JSON object of figures on the last line")
+    add_json_flag(ap)
     ap.add_argument("--quick", action="store_true", help="one scene, shorter timing (a smoke run)")
     ap.add_argument("--nominal-camera", action="store_true",
                     help="give SLAM the nominal intrinsics instead of the simulator's measured principal point")
@@ -293,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
         "step_over_odom_320": round(t320["step"] / t320["odom"], 3),
     }
     if args.json:
-        print(json.dumps(res))
+        print_json(res)
     return 0
 
 

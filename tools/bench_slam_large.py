@@ -21,15 +21,16 @@ Usage: python tools/bench_slam_large.py [--json] [--scenes 19,27] [--cache DIR] 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
+
+from benchkit import Stopwatch, add_json_flag, print_json, python_module
+from odom_timer import OdomTimer
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = ROOT / "datasets" / "slam_large"
@@ -57,48 +58,11 @@ def cached_log(cache: Path, scene: str) -> Path:
     if not is_complete(path):
         cache.mkdir(parents=True, exist_ok=True)
         print(f"recording {scene} ({RECORDING_NAME}) into {path} ...", file=sys.stderr, flush=True)
-        r = subprocess.run([sys.executable, "-m", "recorder.cli", "session", "--scene", scene, *RECORDING,
-                            "-o", str(path), "--force", "-q"], capture_output=True, text=True)
+        r = subprocess.run(python_module("recorder.cli", "session", "--scene", scene, *RECORDING,
+                                         "-o", str(path), "--force", "-q"), capture_output=True, text=True)
         if r.returncode != 0:
             raise SystemExit(f"bench_slam_large: recording {scene} failed: {r.stderr.strip().splitlines()[-1:]}")
     return path
-
-
-class StepTimer:
-    """Times every ``Slam.step`` and, within it, its first registration (the tracking call)."""
-
-    def __init__(self) -> None:
-        from replay.slam.odometry import Odometry
-        from replay.slam.slam import Slam
-        self.odom_s = self.step_s = 0.0
-        self.frames = 0
-        calls: list[float] = []
-        reg, step = Odometry.register, Slam.step
-
-        def timed_register(odo, *a, **kw):
-            t = time.perf_counter()
-            try:
-                return reg(odo, *a, **kw)
-            finally:
-                calls.append(time.perf_counter() - t)
-
-        def timed_step(slam, *a, **kw):
-            calls.clear()
-            t = time.perf_counter()
-            out = step(slam, *a, **kw)
-            dt = time.perf_counter() - t
-            if calls:
-                self.step_s += dt
-                self.odom_s += calls[0]
-                self.frames += 1
-            return out
-
-        self._restore = (Odometry, reg, Slam, step)
-        Odometry.register, Slam.step = timed_register, timed_step
-
-    def close(self) -> None:
-        Odometry, reg, Slam, step = self._restore
-        Odometry.register, Slam.step = reg, step
 
 
 def _final(path: Path, topic: str):
@@ -134,13 +98,9 @@ def bench_flat(scene: str, log: Path, derived: Path, overrides: list[str]) -> di
 
     tmp = derived.with_name(f".{derived.name}.partial")
     tmp.unlink(missing_ok=True)
-    timer = StepTimer()
-    t0 = time.perf_counter()
-    try:
+    with OdomTimer() as timer, Stopwatch() as sw:
         res = replay_slam(log, tmp, overrides=overrides, localisation="slam")
-    finally:
-        timer.close()
-    wall = time.perf_counter() - t0
+    wall = sw.seconds
     os.replace(tmp, derived)
     err = trajectory_error(derived)
     iou, over = map_scores(log, derived)
@@ -154,7 +114,7 @@ def bench_flat(scene: str, log: Path, derived: Path, overrides: list[str]) -> di
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", action="store_true", help="also print one JSON object (last line)")
+    add_json_flag(ap)
     ap.add_argument("--scenes", help="a subset of the large flats: member numbers or ids (19,27)")
     ap.add_argument("--cache", default=str(CACHE), help=f"where the recorded logs are kept (default {CACHE})")
     ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
@@ -194,7 +154,7 @@ def main() -> int:
           f"{100 * summary['over_coverage_max']:.1f} %; losses {summary['losses_total']}; "
           f"{step:.1f} ms/frame, {summary['step_over_odom_160']:.2f}x the odometry call")
     if args.json:
-        print(json.dumps(summary, sort_keys=True))
+        print_json(summary, sort_keys=True)
     return 0
 
 

@@ -58,11 +58,11 @@ def pure_odometry(src: Path) -> dict:
     reg_s = 0.0
     n = 0
     with LogReader(src) as log:
-        tree = recorded_config(log.metadata(), str(src))
-        c = resolve_slam_config(tree, [])
+        recorded = recorded_config(log.metadata(), str(src))
+        c = resolve_slam_config(recorded.slam, [])
         camera = log.camera()
         static = log.first("/tf_static") if "/tf_static" in log.topics else []
-        odom = Odometry(camera, resolve_mount_height(static, tree)[0], c.odom_strategy, c.odom_depth_max,
+        odom = Odometry(camera, resolve_mount_height(static, recorded)[0], c.odom_strategy, c.odom_depth_max,
                         c.odom_iterations, c.odom_planar, c.odom_fallback_iterations)
         prev, frame, eye = None, {}, np.eye(4)
         for m in log.messages([RGB, DEPTH], decode="value"):

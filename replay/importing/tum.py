@@ -55,16 +55,20 @@ def camera_of(spec: str) -> tuple[float, float, float, float]:
     return vals  # type: ignore[return-value]
 
 
+def _rows(path: Path) -> Iterator[tuple[int, str, list[str]]]:
+    """(line number, line, fields) of a TUM text file's lines that are not blank or comments."""
+    for i, line in enumerate(path.read_text().splitlines(), 1):
+        s = line.strip()
+        if s and not s.startswith("#"):
+            yield i, s, s.split()
+
+
 def _list(folder: Path, name: str) -> list[tuple[int, Path]]:
     f = folder / name
     if not f.is_file():
         raise ImportError_(f"{folder}: TUM folder has no {name}")
     out = []
-    for i, line in enumerate(f.read_text().splitlines(), 1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
-        parts = s.split()
+    for i, s, parts in _rows(f):
         try:
             t = parse_stamp(parts[0])
         except (ValueError, IndexError):
@@ -81,11 +85,7 @@ def _list(folder: Path, name: str) -> list[tuple[int, Path]]:
 def read_trajectory(path: Path) -> list[tuple[int, np.ndarray]]:
     """A TUM trajectory file as (ns, 4×4) poses; a malformed line is an error naming it."""
     out = []
-    for i, line in enumerate(path.read_text().splitlines(), 1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
-        parts = s.split()
+    for i, s, parts in _rows(path):
         try:
             if len(parts) != 8:
                 raise ValueError

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from benchkit import Stopwatch, add_json_flag, print_json, timed
+from benchkit import Stopwatch, add_json_flag, finish, timed
 from depth_logs import record_walk
 from replay.depth import ModelConfig, PairDataset, build_model, write_dataset
 from replay.depth.infer import DepthSource
@@ -115,9 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  {'loader ratio (goal >= 0.9)':<28} {ratio:>8.3f}")
     print(f"  {'inference, depth source':<28} {infer_fps:>8.1f} fps (160x120 in, batch 1)")
     print(f"  {'inference, network only':<28} {net_fps:>8.1f} fps")
-    if args.json:
-        print_json(res, sort_keys=True)
-    return 0
+    return finish(res, args.json, sort_keys=True)
 
 
 def _sync(device: torch.device) -> None:

@@ -25,7 +25,7 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer as McapWriter
 
-from benchkit import add_json_flag, print_json, run_measured, timed
+from benchkit import add_json_flag, finish, run_measured, timed
 from replay.log import LogReader, LogWriter, typestore
 from replay.log.types import IMAGE, schema_text
 
@@ -173,9 +173,7 @@ def main() -> int:
           f"{res['read_ratio_both_crc']:.3f}")
     print(f"reader peak RSS: {res['read_rss_mb_short']:.1f} MB for a 10 s log ({sizes[0]:.1f} MB), "
           f"{res['read_rss_mb_long']:.1f} MB for a 100 s log ({sizes[1]:.1f} MB)")
-    if args.json:
-        print_json(res, sort_keys=True)
-    return 0
+    return finish(res, args.json, sort_keys=True)
 
 
 if __name__ == "__main__":

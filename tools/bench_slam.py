@@ -22,7 +22,7 @@ import sys
 import numpy as np
 from scipy import ndimage
 
-from benchkit import Stopwatch, add_json_flag, print_json
+from benchkit import Stopwatch, add_json_flag, finish
 from odom_timer import OdomTimer
 from recorder.sim import World, ground_truth_map
 from recorder.sim.suites import load_scene
@@ -276,9 +276,7 @@ def main(argv: list[str] | None = None) -> int:
         "step_over_odom_160": round(t160["step"] / t160["odom"], 3),
         "step_over_odom_320": round(t320["step"] / t320["odom"], 3),
     }
-    if args.json:
-        print_json(res)
-    return 0
+    return finish(res, args.json)
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchkit import Stopwatch, add_json_flag, print_json, python_module
+from benchkit import Stopwatch, add_json_flag, finish, python_module
 from odom_timer import OdomTimer
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -153,9 +153,7 @@ def main() -> int:
           f"heading error {summary['yaw_err_deg_max']:.1f}°, map IoU {summary['map_iou_min']:.3f}, over-coverage "
           f"{100 * summary['over_coverage_max']:.1f} %; losses {summary['losses_total']}; "
           f"{step:.1f} ms/frame, {summary['step_over_odom_160']:.2f}x the odometry call")
-    if args.json:
-        print_json(summary, sort_keys=True)
-    return 0
+    return finish(summary, args.json, sort_keys=True)
 
 
 if __name__ == "__main__":

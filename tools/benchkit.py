@@ -114,6 +114,14 @@ def print_json(figures: Mapping[str, Any], *, ndigits: int | None = None, sort_k
     print(json.dumps(figures, sort_keys=sort_keys), flush=True)
 
 
+def finish(figures: Mapping[str, Any], as_json: bool, **kw: Any) -> int:
+    """A tool's last step: the JSON line (:func:`print_json`, its options as ``kw``) where
+    ``--json`` asked for it; the exit status 0."""
+    if as_json:
+        print_json(figures, **kw)
+    return 0
+
+
 def last_json(text: str) -> Any:
     """The JSON object on the last line of a tool's or a command's output."""
     lines = text.strip().splitlines()

@@ -27,7 +27,7 @@ import json
 import sys
 from pathlib import Path
 
-from benchkit import Stopwatch, add_json_flag, print_json
+from benchkit import Stopwatch, add_json_flag, finish
 from replay.depth import ModelConfig, TrainConfig, evaluate_depth, read_info, train_depth, write_dataset
 from replay.depth.config import LOSS_NAMES
 
@@ -182,9 +182,7 @@ def main(argv: list[str] | None = None) -> int:
         e = results["explore"]
         print(f"coverage at {e['duration_s']:g} s: mono {e['mean']['mono']:.1%} vs RGB-D {e['mean']['rgbd']:.1%} "
               f"(ratio {e['ratio']:.2f}; goal >= 0.85)")
-    if args.json:
-        print_json(results, sort_keys=True)
-    return 0
+    return finish(results, args.json, sort_keys=True)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from benchkit import add_json_flag, print_json
+from benchkit import add_json_flag, finish
+
 BANDS = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4)
 
 
@@ -98,9 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     print("Grid/MinGroundHeight  floor→obstacle %  obstacles kept %")
     for b in res["bands"]:
         print(f"{b['min_ground_height']:20.2f}  {b['floor_to_obstacle_pct']:16.2f}  {b['obstacles_kept_pct']:16.2f}")
-    if args.json:
-        print_json(res)
-    return 0
+    return finish(res, args.json)
 
 
 if __name__ == "__main__":

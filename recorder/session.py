@@ -150,13 +150,14 @@ class Session:
         world = world_from_config(self.spec, cfg, seed=self.seed)
         timings = {"render": 0.0, "slam": 0.0, "agent": 0.0, "log": 0.0, "sim": 0.0}
         writer = None
+        log_path: Path | None = None
         try:
             start = jittered_start(world, self.spec, cfg, self.seed)
             world.set_pose(*start)
             # in mono mode the session runs the network itself, so that the predicted depth
             # SLAM consumes is the depth that is logged (and replays bit for bit)
-            oracle = rec.localisation == "oracle"
-            if oracle:
+            slam: Slam | OracleSlam
+            if rec.localisation == "oracle":
                 # the ablation: the true pose as the log holds it (so a replay feeds the same
                 # bits), the grid built by SLAM's mapping from depth
                 T_world_map = logged_transform_matrix("world", "map", se2_to_matrix(*start))
@@ -167,7 +168,9 @@ class Session:
                              turn_rate=math.radians(cfg.robot.turn_speed_deg))
             logged = {"frontiers": None, "plan": None, "mode": None}
             if write_log:
-                writer = self._open_log(out_path, world, start)
+                assert out_path is not None, "a log needs its path (out_path=None is for write_log=False)"
+                log_path = Path(out_path)
+                writer = self._open_log(log_path, world, start)
             dt_ns = int(round(NS / cfg.sim.control_rate))
             n_ticks = int(math.floor(rec.duration * cfg.sim.control_rate + 1e-9))
             bar = None
@@ -194,7 +197,7 @@ class Session:
                 if self.depth_source is not None:
                     predicted = np.ascontiguousarray(self.depth_source(rgb), dtype=np.float32)
                 t1 = time.perf_counter()
-                if oracle:
+                if isinstance(slam, OracleSlam):
                     out = slam.step(rgb, depth if predicted is None else predicted, t_ns,
                                     logged_pose_matrix(*world.pose))
                 else:
@@ -223,11 +226,15 @@ class Session:
                     done = True
                     break
             ticks = tick + 1 if n_ticks and not interrupted else tick
-            end_reason = agent.end_reason if done else ("interrupted" if interrupted else "duration")
+            if done:
+                assert agent.end_reason is not None, "the agent finished without a reason"
+                end_reason = agent.end_reason
+            else:
+                end_reason = "interrupted" if interrupted else "duration"
             if bar is not None:
                 bar.close()
             cov = coverage_rel(grid, self.gt) if grid is not None else 0.0
-            result = SessionResult(path=Path(out_path) if writer is not None else None, scene=self.spec.id,
+            result = SessionResult(path=log_path, scene=self.spec.id,
                                    variant=rec.variant, seed=self.seed, duration_s=ticks * dt_ns / NS,
                                    coverage_rel=cov, losses=losses, done=done, interrupted=interrupted,
                                    ticks=ticks, bumps=world.bumps, end_reason=end_reason, timings=timings)
@@ -263,7 +270,7 @@ class Session:
         except OSError as err:
             raise SessionError(f"cannot write the log: {err.strerror or err}") from err
 
-    def _open_log(self, out_path, world: World, start):
+    def _open_log(self, out_path: Path, world: World, start):
         from replay.log import LogWriter
         from replay.log.messages import Transform
         from replay.log.metadata import grid_png, package_versions

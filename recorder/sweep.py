@@ -304,7 +304,9 @@ def _run_ray(jobs, out: Path, workers: int, address: str | None, retries: int, t
         started = True
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(run_job)
-        pending = [task.remote(j, str(out.resolve()), retries, timeout_s) for j in jobs]
+        # ray's overloads of remote() type run_job by its two required parameters alone
+        pending = [task.remote(j, str(out.resolve()), retries, timeout_s)  # type: ignore[call-arg]
+                   for j in jobs]
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
             for ref in ready:

@@ -32,6 +32,12 @@ class ScoredFrontier:
     cost: float | None
 
 
+def _cost(s: ScoredFrontier) -> float:
+    """The cost of a frontier that was evaluated (ranked frontiers all were)."""
+    assert s.cost is not None, "a frontier that was not evaluated"
+    return s.cost
+
+
 class Explorer:
     """explore_lite with the paper's enhancements, Theta* and the path follower.
 
@@ -141,38 +147,40 @@ class Explorer:
     # -- pieces --------------------------------------------------------------------
     def _rebuild(self) -> None:
         g = self._raw
+        assert g is not None, "rebuilt before the first map"
         if self.cfg.bump and self.bump.marks:
             g = stamp_occupied(g, self.bump.marks)
         self._stamped = g
-        self.map = expand(g) if self.cfg.expand else g
-        self.frontier_map = g if self.cfg.frontier_map == "slam" else self.map
+        self.map = m = expand(g) if self.cfg.expand else g
+        self.frontier_map = g if self.cfg.frontier_map == "slam" else m
         # planning bands, widest first; the tighter ones are built only when a goal needs them
-        self._bands = self._band_list()
+        self._bands = self._band_list(m, g)
         self._pmaps = [None] * len(self._bands)
 
-    def _band_list(self) -> list[tuple[OccupancyGrid, float]]:
+    def _band_list(self, pmap: OccupancyGrid, stamped: OccupancyGrid) -> list[tuple[OccupancyGrid, float]]:
         """(map, inflation) of each planning band, tried in this order: the post-processed map
-        with the robot's radius plus ``clearance``, then with the radius alone, then (with
-        ``expand``) the SLAM map itself with the radius.  Inflation on the pooled map is less
-        what ``expand`` already grew the obstacles by (one pooled cell), so the two do not add
-        up.  Without the margin an any-angle path grazes the inflated corner of a door frame,
-        and a few centimetres of SLAM error put the body against it; with it alone, a doorway
-        that a noisy wall narrows in the SLAM map closes.  The last band is where the body
-        physically fits: pooling (occupied wins) and growth close doorways the robot stands in
-        (bench31/25 orient stopped in one at 39 s and reported done)."""
-        grown = self.map.resolution if self.cfg.expand else 0.0
+        ``pmap`` with the robot's radius plus ``clearance``, then with the radius alone, then
+        (with ``expand``) the SLAM map itself (``stamped``, with the bump marks) with the radius.
+        Inflation on the pooled map is less what ``expand`` already grew the obstacles by (one
+        pooled cell), so the two do not add up.  Without the margin an any-angle path grazes the
+        inflated corner of a door frame, and a few centimetres of SLAM error put the body against
+        it; with it alone, a doorway that a noisy wall narrows in the SLAM map closes.  The last
+        band is where the body physically fits: pooling (occupied wins) and growth close doorways
+        the robot stands in (bench31/25 orient stopped in one at 39 s and reported done)."""
+        grown = pmap.resolution if self.cfg.expand else 0.0
         tight = max(0.0, self.pcfg.robot_radius - grown)
         wide = max(0.0, self.pcfg.robot_radius + self.pcfg.clearance - grown)
-        bands = [(self.map, wide), (self.map, tight)] if wide > tight else [(self.map, tight)]
+        bands = [(pmap, wide), (pmap, tight)] if wide > tight else [(pmap, tight)]
         if self.cfg.expand:
-            bands.append((self._stamped, self.pcfg.robot_radius))
+            bands.append((stamped, self.pcfg.robot_radius))
         return bands
 
     def _pmap(self, band: int) -> PlanningMap:
-        if self._pmaps[band] is None:
+        pm = self._pmaps[band]
+        if pm is None:
             g, infl = self._bands[band]
-            self._pmaps[band] = PlanningMap(g, infl, self.pcfg.unknown_cost)
-        return self._pmaps[band]
+            self._pmaps[band] = pm = PlanningMap(g, infl, self.pcfg.unknown_cost)
+        return pm
 
     def _blacklisted(self, xy: tuple[float, float]) -> bool:
         r = self.cfg.blacklist_radius
@@ -191,8 +199,8 @@ class Explorer:
                 # SLAM put an obstacle under the robot; the footprint cannot be occupied.
                 g, infl = self._bands[band]
                 cleared = clear_disk(g, pose[0], pose[1], self.pcfg.robot_radius)
-                self._pmaps[band] = PlanningMap(cleared, infl, self.pcfg.unknown_cost)
-                plan = self.planner.plan(self._pmaps[band], pose[:2], goal)
+                self._pmaps[band] = pm = PlanningMap(cleared, infl, self.pcfg.unknown_cost)
+                plan = self.planner.plan(pm, pose[:2], goal)
             if plan.ok:
                 return plan
         return plan
@@ -200,6 +208,7 @@ class Explorer:
     def _evaluate(self, pose, t: float) -> None:
         """Frontier re-evaluation (1 Hz): rank frontiers, pick the goal, plan to it."""
         self._next_eval = t + 1.0 / self.cfg.planner_frequency
+        assert self.frontier_map is not None, "evaluated before the first map"
         cells = find_frontiers(self.frontier_map, pose[:2], 0.0)
         sized = [f for f in cells if f.size >= self.cfg.min_frontier_size - 1e-9]
         found = [f for f in sized if not self._blacklisted(f.centroid)]
@@ -212,7 +221,7 @@ class Explorer:
         scored = self._score(found, pose)
         self.frontiers = scored
         ranked = sorted((s for s in scored if s.cost is not None and s.cost < math.inf),
-                        key=lambda s: s.cost)  # stable: ties keep the search order
+                        key=_cost)  # stable: ties keep the search order
         ranked = self._keep_current(ranked, scored, pose)
         for s in ranked:
             goal = s.frontier.centroid
@@ -227,16 +236,17 @@ class Explorer:
                       pose) -> list[ScoredFrontier]:
         """Hysteresis: the frontier of the current goal stays first unless another is cheaper by
         ``goal_switch_margin``, so that two near-equal goals do not swap on map noise."""
-        if self.goal is None or not ranked:
+        goal = self.goal
+        if goal is None or not ranked:
             return ranked
-        near = [s for s in scored if math.dist(s.frontier.centroid, self.goal) < self.cfg.progress_radius]
+        near = [s for s in scored if math.dist(s.frontier.centroid, goal) < self.cfg.progress_radius]
         if not near:
             return ranked
-        cur = min(near, key=lambda s: math.dist(s.frontier.centroid, self.goal))
+        cur = min(near, key=lambda s: math.dist(s.frontier.centroid, goal))
         cost = cur.cost
         if cost is None:  # not evaluated (branch and bound): cost it now
             cost = self._path_cost(cur.frontier, pose)
-        if cost == math.inf or ranked[0].cost < cost - self.cfg.goal_switch_margin:
+        if cost == math.inf or _cost(ranked[0]) < cost - self.cfg.goal_switch_margin:
             return ranked
         return [cur] + [s for s in ranked if s is not cur]
 
@@ -292,8 +302,8 @@ class Explorer:
         for i in order:
             if lb[i] >= best:
                 break
-            costs[i] = self._path_cost(found[i], pose)
-            best = min(best, costs[i])
+            costs[i] = c = self._path_cost(found[i], pose)
+            best = min(best, c)
         return [ScoredFrontier(f, c) for f, c in zip(found, costs)]
 
     def _path_cost(self, frontier: Frontier, pose) -> float:

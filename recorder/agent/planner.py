@@ -86,7 +86,7 @@ class PlanningMap:
         self.blk = blocked.ravel().astype(np.uint8).tobytes()
         self.unk = self.unknown.ravel().astype(np.uint8).tobytes()
         self._graph: csr_matrix | None = None
-        self._fields: dict[int, list[float]] = {}
+        self._fields: dict[tuple[int, float], list[float]] = {}
 
     # -- coordinates ---------------------------------------------------------------
     def index_of(self, x: float, y: float) -> int | None:
@@ -134,7 +134,8 @@ class PlanningMap:
         if f is None:
             if self._graph is None:
                 self._graph = self._build_graph()
-            d = dijkstra(self._graph, directed=True, indices=root)
+            # scipy-stubs take only arrays for indices; scipy's docs allow an int (a 1-D result)
+            d = dijkstra(self._graph, directed=True, indices=root)  # type: ignore[call-overload]
             f = (d * weight if weight != 1.0 else d).tolist()
             if len(self._fields) > 8:
                 self._fields.clear()

@@ -84,13 +84,14 @@ class _Builder:
         self.materials: dict[str, Material] = {}
         # wall segments before doors are cut: (axis, fixed, lo, hi, thickness, material)
         self.walls: list[list] = []
+        self.bounds: tuple[float, float]  # (width, height), metres: set once the layout is drawn
 
     # -- materials ---------------------------------------------------------------------------
     def material(self, kind: str) -> str:
         colors = PALETTE[kind]
         c1, c2 = colors[int(self.rng.integers(len(colors)))]
         name = f"{kind}{len([m for m in self.materials if m.startswith(kind)])}"
-        self.materials[name] = Material(kind=kind, color=tuple(c1), color2=tuple(c2),
+        self.materials[name] = Material(kind=kind, color=c1, color2=c2,
                                         scale_m=SCALES[kind], seed=int(self.rng.integers(1 << 30)))
         return name
 
@@ -296,7 +297,7 @@ def _furnish(b: _Builder, room: _Rect, placed: list[Box]) -> None:
 
 def _low_obstacles(b: _Builder, rooms: list[_Rect], placed: list[Box]) -> list[Box]:
     rng = b.rng
-    out = []
+    out: list[Box] = []
     n = int(rng.integers(0, 4))
     mat = b.material("box")
     for _ in range(n):

@@ -28,10 +28,10 @@ def rasterize_obstacles(spec: SceneSpec, resolution: float, max_height: float, m
     for b in spec.obstacles(max_height=max_height):
         bx0, by0, bx1, by1 = b.bounds
         # a cell is an obstacle if the box covers any part of it
-        c0 = np.searchsorted(xs + resolution / 2, bx0, side="right")
-        c1 = np.searchsorted(xs - resolution / 2, bx1, side="left")
-        r0 = np.searchsorted(ys + resolution / 2, by0, side="right")
-        r1 = np.searchsorted(ys - resolution / 2, by1, side="left")
+        c0 = int(np.searchsorted(xs + resolution / 2, bx0, side="right"))
+        c1 = int(np.searchsorted(xs - resolution / 2, bx1, side="left"))
+        r0 = int(np.searchsorted(ys + resolution / 2, by0, side="right"))
+        r1 = int(np.searchsorted(ys - resolution / 2, by1, side="left"))
         occ[r0:r1, c0:c1] = True
     inside = np.zeros_like(occ)
     c0 = int(np.floor((x0 - ox) / resolution))

@@ -13,6 +13,7 @@ from pathlib import Path
 import cv2
 import matplotlib
 import numpy as np
+from matplotlib.artist import Artist
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch, Rectangle
 from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
@@ -35,8 +36,8 @@ def scene_map_figure(spec: SceneSpec, grid: OccupancyGrid) -> Figure:
     """The ground-truth map of ``spec`` as a figure: free / occupied / unknown cells, the
     furniture and low obstacles over them, each room's name and area, the start pose, axes
     in metres, a 1 m scale bar and a legend of every class drawn."""
-    ext = [grid.origin[0], grid.origin[0] + grid.data.shape[1] * grid.resolution,
-           grid.origin[1], grid.origin[1] + grid.data.shape[0] * grid.resolution]
+    ext = (grid.origin[0], grid.origin[0] + grid.data.shape[1] * grid.resolution,
+           grid.origin[1], grid.origin[1] + grid.data.shape[0] * grid.resolution)
     # the figure follows the map's shape: the legend beside a squarish map, below a long one
     w_m, h_m = ext[1] - ext[0], ext[3] - ext[2]
     wide = h_m / w_m < 0.6
@@ -63,7 +64,8 @@ def scene_map_figure(spec: SceneSpec, grid: OccupancyGrid) -> Figure:
                                   size_vertical=0.04, color="black", frameon=True, fontproperties={"size": 8}))
     names = {"free": "free (reachable floor)", "occupied": "occupied (walls, obstacle edges)",
              "unknown": "unknown (unreachable, outside)"}
-    handles = [Patch(facecolor=c, edgecolor="0.3", lw=0.6, label=names[k]) for k, c in GRID_COLOURS.items()]
+    handles: list[Artist] = [Patch(facecolor=c, edgecolor="0.3", lw=0.6, label=names[k])
+                             for k, c in GRID_COLOURS.items()]
     if spec.furniture:
         handles.append(Patch(facecolor=FURNITURE_COLOUR, label=f"furniture ({len(spec.furniture)})"))
     if spec.low_obstacles:

@@ -35,7 +35,10 @@ def _box_faces(b: Box, scale: float, skip_bottom: bool = True):
     """Vertices, indices, uvs and normals of a box's faces, tessellated, UVs in metres / scale."""
     x0, y0, x1, y1 = b.bounds
     z0, z1 = b.z0, b.z0 + b.sz
-    verts, idx, uvs, normals = [], [], [], []
+    verts: list[list[float]] = []
+    idx: list[int] = []
+    uvs: list[list[float]] = []
+    normals: list[list[int]] = []
 
     def face(origin, du, dv, n):
         o, du, dv = np.asarray(origin, float), np.asarray(du, float), np.asarray(dv, float)

@@ -15,6 +15,7 @@ from functools import lru_cache
 from typing import Callable, Literal
 
 from rosbags.convert.converter import generate_message_converter
+from rosbags.interfaces import Connection
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin, Writer as Writer2
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
@@ -88,15 +89,18 @@ def export_log(log: str | os.PathLike[str], out: str | os.PathLike[str], *,
         try:
             if to == "ros2":
                 plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-                writer: Writer1 | Writer2 = Writer2(tmp, version=8, storage_plugin=plugin)
+                writer2 = Writer2(tmp, version=8, storage_plugin=plugin)
                 if compress:
-                    writer.set_compression(CompressionMode.FILE, CompressionFormat.ZSTD)
+                    writer2.set_compression(CompressionMode.FILE, CompressionFormat.ZSTD)
+                writer: Writer1 | Writer2 = writer2
             else:
                 writer = Writer1(tmp)
                 if compress:
                     writer.set_compression(Writer1.CompressionFormat.LZ4)
             with writer:
-                conns, convs, cache = {}, {}, {}
+                conns: dict[str, Connection] = {}
+                convs: dict[str, Callable[[bytes], memoryview]] = {}
+                cache: dict[str, object] = {}
                 for topic, info in topics.items():
                     spec = T.TOPICS.get(topic)
                     latched = bool(spec and spec.latched)

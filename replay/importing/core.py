@@ -15,7 +15,7 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -150,7 +150,7 @@ class _GroundTruth:
 
 
 def import_source(src: Source, out: str | Path, *, max_dt_s: float = 0.02, resize: tuple[int, int] | None = None,
-                  max_gt_gap_s: float = 0.5, slam: bool = False, slam_overrides: list[str] = (),
+                  max_gt_gap_s: float = 0.5, slam: bool = False, slam_overrides: Sequence[str] = (),
                   mount_height: float | None = None, compression: str = "zstd", progress: bool = False) -> ImportResult:
     """Import ``src`` into the log ``out`` (its final name; the caller makes the write atomic).
 
@@ -292,6 +292,7 @@ def import_source(src: Source, out: str | Path, *, max_dt_s: float = 0.02, resiz
     try:
         for ev in src.events():
             if ev.kind == "gt":
+                assert gt is not None, "ground truth from a source without gt_desc"
                 gt.add(ev.stamp_ns, ev.payload)
                 release(False)
             elif ev.kind == "static":

@@ -52,7 +52,7 @@ def camera_of(spec: str) -> tuple[float, float, float, float]:
         vals = ()
     if len(vals) != 4:
         raise ImportError_(f"--camera {spec!r}: give fx,fy,cx,cy or one of {', '.join(PRESETS)}, fr1, fr2, fr3")
-    return vals  # type: ignore[return-value]
+    return vals
 
 
 def _list(folder: Path, name: str) -> list[tuple[int, Path]]:

@@ -85,7 +85,7 @@ def _info_folder(folder: str, args: argparse.Namespace) -> int:
     from replay.log.files import find_logs, relative_names
     from replay.log.schema import SessionRecord
     logs = find_logs([folder])
-    rows = []
+    rows: list[dict[str, Any]] = []
     for p, name in zip(logs, relative_names(logs)):
         try:
             i = log_info(str(p), verify=not args.no_verify)

@@ -128,7 +128,7 @@ def camera_info_cdr(cam: PinholeCamera, stamp_ns: int, frame_id: str) -> bytes:
 
 
 # message type -> (plain value type, encoder)
-FAST: dict[str, tuple[type, Callable[[Any, int, str], bytes]]] = {
+FAST: dict[str, tuple[type[Any], Callable[[Any, int, str], bytes]]] = {
     T.IMAGE: (np.ndarray, image_cdr),
     T.CAMERA_INFO: (PinholeCamera, camera_info_cdr),
     T.TF: (list, tf_cdr),

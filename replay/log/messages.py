@@ -96,7 +96,7 @@ class SlamStatus:
     n_losses: int = 0
 
 
-_IMAGE_ENCODINGS = {  # encoding → (dtype, channels)
+_IMAGE_ENCODINGS: dict[str, tuple[np.dtype, int]] = {  # encoding → (dtype, channels)
     "rgb8": (np.dtype(np.uint8), 3),
     "32FC1": (np.dtype("<f4"), 1),
     "16UC1": (np.dtype("<u2"), 1),

@@ -97,7 +97,7 @@ def write_session(log: Any, *, scene_spec: Mapping[str, Any], seeds: Mapping[str
 def grid_png(grid: OccupancyGrid) -> bytes:
     """An 8-bit grey PNG of a grid as map_server saves it: free white, occupied black,
     unknown grey, +y up. Deterministic bytes (no timestamps)."""
-    img = np.full(grid.data.shape, 205, np.uint8)
+    img: np.ndarray = np.full(grid.data.shape, 205, np.uint8)
     img[grid.data == 0] = 254
     img[grid.data >= 50] = 0
     img = img[::-1]

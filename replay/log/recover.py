@@ -38,7 +38,7 @@ class RecoveryReport:
         lost = []
         if self.bytes_lost:
             span = ""
-            if self.lost_from_ns is not None:
+            if self.lost_from_ns is not None and self.lost_to_ns is not None:
                 span = f" (messages from {self.lost_from_ns / 1e9:.3f} to {self.lost_to_ns / 1e9:.3f} s)"
             lost.append(f"the unfinished tail, {self.bytes_lost} bytes{span}")
         elif not self.was_complete:

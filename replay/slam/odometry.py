@@ -36,9 +36,11 @@ def pin_threads() -> None:
 
 def make_rgbd(rgb: np.ndarray, depth: np.ndarray) -> o3d.t.geometry.RGBDImage:
     """Open3D tensor RGB-D image: colour float32 in [0, 1], depth float32 metres (0 = missing)."""
-    # one pass (the same float32 products as astype then multiply, at a fifth of the time)
-    color = o3d.t.geometry.Image(o3c.Tensor(np.multiply(rgb, np.float32(1.0 / 255.0), dtype=np.float32)))
-    return o3d.t.geometry.RGBDImage(color, o3d.t.geometry.Image(o3c.Tensor(depth)))
+    # one pass (the same float32 products as astype then multiply, at a fifth of the time);
+    # Open3D's stubs make o3c.Tensor's dtype and device required: they default to the array's
+    color = o3d.t.geometry.Image(o3c.Tensor(  # type: ignore[call-overload]
+        np.multiply(rgb, np.float32(1.0 / 255.0), dtype=np.float32)))
+    return o3d.t.geometry.RGBDImage(color, o3d.t.geometry.Image(o3c.Tensor(depth)))  # type: ignore[call-overload]
 
 
 @dataclass
@@ -209,5 +211,5 @@ def weakest_direction(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray
         ux, uy = b, lam - a
     else:
         ux, uy = (1.0, 0.0) if a <= c else (0.0, 1.0)
-    n = math.hypot(ux, uy)
-    return lam, (ux / n, uy / n)
+    norm = math.hypot(ux, uy)
+    return lam, (ux / norm, uy / norm)

@@ -89,6 +89,8 @@ def align_planar(source: Pyramid, target: Pyramid, camera: PinholeCamera,
         huber: Huber threshold of the intensity residual (0-1).
         min_gradient: reference pixels with a smaller intensity gradient carry no information.
     """
+    if target.depths is None:
+        raise ValueError("align_planar: the target pyramid has no depth")
     x, y, th = (float(g) for g in guess)
     levels = len(iterations)
     fitness, rmse, solved = 0.0, 0.0, False

@@ -95,9 +95,10 @@ def bilateral5(depth: np.ndarray, value_sigma: float = 5.0, dist_sigma: float = 
 
 
 def _vertex_map(depth: np.ndarray, K: o3c.Tensor) -> o3c.Tensor:
-    # o3c.Tensor(array) copies: the vertex map kernel is per pixel, wherever the copy lies
-    return o3d.t.geometry.Image(o3c.Tensor(np.ascontiguousarray(depth[..., None], dtype=np.float32))
-                                ).create_vertex_map(K, math.nan).as_tensor()
+    # o3c.Tensor(array) copies: the vertex map kernel is per pixel, wherever the copy lies.
+    # (Open3D's stubs make o3c.Tensor's dtype and device required: they default to the array's.)
+    return o3d.t.geometry.Image(o3c.Tensor(  # type: ignore[call-overload]
+        np.ascontiguousarray(depth[..., None], dtype=np.float32))).create_vertex_map(K, math.nan).as_tensor()
 
 
 @dataclass
@@ -140,6 +141,7 @@ class Level:
     def _put(self, name: str, image: np.ndarray) -> None:
         # the tensor shares the array's memory: the array is kept beside it
         arr = np.ascontiguousarray(image, dtype=np.float32)[..., None]
+        assert self._cache is not None  # made by get
         self._cache[name + "/array"] = arr
         self._cache[name] = o3c.Tensor.from_numpy(arr)
 
@@ -156,7 +158,7 @@ class FramePyramid:
         Kc = np.asarray(K, np.float64).copy()
         self.levels: list[Level] = []
         for i in range(levels):
-            self.levels.append(Level(d, inten, o3c.Tensor(Kc.copy())))
+            self.levels.append(Level(d, inten, o3c.Tensor(Kc.copy())))  # type: ignore[call-overload]  # see _vertex_map
             if i != levels - 1:
                 d = pyrdown_depth(d, 2 * depth_diff)
                 inten = pyrdown(inten)
@@ -188,7 +190,7 @@ def multi_scale(source: FramePyramid, target: FramePyramid, init: np.ndarray, cr
         RuntimeError: Open3D's "Singular 6x6 linear system" (too little structure or texture).
     """
     n = len(criteria)
-    T = o3c.Tensor(np.asarray(init, np.float64))
+    T = o3c.Tensor(np.asarray(init, np.float64))  # type: ignore[call-overload]  # see _vertex_map
     fitness, rmse = 1.0, 0.0
     for k, crit in enumerate(criteria):     # as in Open3D: the first criterion is the coarsest level's
         s, t = source.levels[n - 1 - k], target.levels[n - 1 - k]

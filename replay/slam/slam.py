@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import cv2
 import numpy as np
@@ -26,6 +26,9 @@ from replay.slam.frames import validate_frame
 from replay.slam.graph import Edge, PoseGraph
 from replay.slam.mapping import GlobalGrid, Scan, ScanBuilder
 from replay.slam.odometry import Odometry, Registration, make_rgbd, pin_threads, weakest_direction
+
+if TYPE_CHECKING:
+    import open3d as o3d
 
 # standard deviations of graph edges (m, rad): odometry per keyframe step, loops, resets
 _ODOM_SIGMA = (0.02, math.radians(1.0))
@@ -74,7 +77,7 @@ class SlamOutput:
 class _Keyframe:
     id: int
     t_ns: int
-    rgbd: object
+    rgbd: o3d.t.geometry.RGBDImage
     rgb: np.ndarray
     depth: np.ndarray
     scan: Scan
@@ -141,7 +144,7 @@ class Slam:
         self.grid = GlobalGrid(c.grid_cell_size, c.grid_occupied_ratio)
         self.graph = PoseGraph()
         self.keyframes: list[_Keyframe] = []
-        self._orb = cv2.ORB_create(nfeatures=c.vis_max_features, edgeThreshold=15, patchSize=15,
+        self._orb = cv2.ORB.create(nfeatures=c.vis_max_features, edgeThreshold=15, patchSize=15,
                                    fastThreshold=7)
         self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
         self._ref = -1                       # keyframe the current frame is tracked against
@@ -211,7 +214,7 @@ class Slam:
         rgb, depth = validate_frame(rgb, depth, self.camera, self.depth_source)
         self._prev_t_ns, self._t_ns = self._t_ns, int(t_ns)
         cur = make_rgbd(rgb, depth)
-        depth_ok = np.count_nonzero(depth) >= self.cfg.odom_min_depth_ratio * depth.size
+        depth_ok = bool(np.count_nonzero(depth) >= self.cfg.odom_min_depth_ratio * depth.size)
         fitness, rmse, is_kf = 0.0, 0.0, False
         if not self.keyframes:
             if depth_ok:
@@ -231,16 +234,16 @@ class Slam:
                 self._enter_lost()
         else:
             self._lost_frames += 1
-            reg = self._relocalise(cur, rgb, depth) if depth_ok else None
-            if reg is not None:
-                fitness, rmse = reg.fitness, reg.inlier_rmse
+            reloc = self._relocalise(cur, rgb, depth) if depth_ok else None
+            if reloc is not None:
+                fitness, rmse = reloc.fitness, reloc.inlier_rmse
                 self._state = Tracking.RELOCALISED
                 self._lost_frames = 0
                 self._relocalised_ns = self._t_ns
                 # track on from this very view: the keyframe it matched may be far off, and
                 # tracking against it again would flap between lost and relocalised
                 self._add_keyframe(t_ns, cur, rgb, depth, self._pose.copy(),
-                                   Edge(self._ref, -1, reg.T, *_LOOP_SIGMA, False))
+                                   Edge(self._ref, -1, reloc.T, *_LOOP_SIGMA, False))
                 is_kf = True
             elif depth_ok and 0 < self.cfg.odom_reset_countdown <= self._lost_frames:
                 self._reset(t_ns, cur, rgb, depth)
@@ -492,10 +495,10 @@ class Slam:
                 ranked.append((-n, kf.id))
         ranked.sort()
         for _, kid in ranked[:c.reloc_max_candidates]:
-            guess, _ = self._pnp_guess(query, self.keyframes[kid])
-            if guess is None:
+            pnp_guess, _ = self._pnp_guess(query, self.keyframes[kid])
+            if pnp_guess is None:
                 continue
-            reg = self._verify(cur, self.keyframes[kid], guess)
+            reg = self._verify(cur, self.keyframes[kid], pnp_guess)
             if reg is not None and self._relocalised(kid, reg) is not None:
                 return reg
         return None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from typing import Any
 
 from replay.depth.config import LOSS_NAMES, TrainConfig
 from replay.errors import HelpFormatter as _HelpFormatter
@@ -21,7 +22,7 @@ def _max_pairs(value: int | None) -> None:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the dataset, train-depth and eval-depth subcommands."""
-    fmt = {"formatter_class": _HelpFormatter}
+    fmt: dict[str, Any] = {"formatter_class": _HelpFormatter}
     p = sub.add_parser("dataset", help="write the image–depth pairs of logs into Parquet shards", **fmt)
     p.add_argument("inputs", nargs="+", metavar="LOG_OR_DIR", help="session logs, or folders of them")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="the dataset folder")
@@ -119,7 +120,8 @@ def _jsonable(obj) -> dict:
         if isinstance(v, float) and not math.isfinite(v):
             return None
         return v
-    return conv(dataclasses.asdict(obj) if dataclasses.is_dataclass(obj) else dict(obj))
+    return conv(dataclasses.asdict(obj) if dataclasses.is_dataclass(obj) and not isinstance(obj, type)
+                else dict(obj))
 
 
 def _size(text: str | None) -> tuple[int, int] | None:

@@ -139,10 +139,11 @@ def _r(a: np.ndarray) -> list[float]:
 
 def _schema():
     import pyarrow as pa
-    return pa.schema([
+    fields: list[tuple[str, pa.DataType]] = [
         ("rgb", pa.binary()), ("depth", pa.binary()), ("height", pa.int32()), ("width", pa.int32()),
         ("K", pa.list_(pa.float64(), 4)), ("pose", pa.list_(pa.float64(), 16)),
-        ("scene", pa.string()), ("session", pa.string()), ("t_ns", pa.int64()), ("frame", pa.int32())])
+        ("scene", pa.string()), ("session", pa.string()), ("t_ns", pa.int64()), ("frame", pa.int32())]
+    return pa.schema(fields)
 
 
 @dataclass

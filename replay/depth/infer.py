@@ -63,7 +63,8 @@ class DepthSource:
         self.ckpt_path = ckpt_path
         self.channels_last = self.device.type == "cpu"
         if self.channels_last:
-            self.model = self.model.to(memory_format=torch.channels_last)
+            # torch's overloads of Module.to omit memory_format, which Module.to takes (its docs)
+            self.model = self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
 
     def _check(self, rgb: np.ndarray) -> None:
         if not isinstance(rgb, np.ndarray) or rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:

@@ -42,6 +42,9 @@ _SKIPS = (1, 3, 5)
 class FastDepth(nn.Module):
     """The depth network; ``forward`` returns metric depth (m), positive, unclamped."""
 
+    rgb_mean: torch.Tensor  # buffers (register_buffer), (1, 3, 1, 1)
+    rgb_std: torch.Tensor
+
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         self.cfg = cfg
@@ -71,6 +74,7 @@ class FastDepth(nn.Module):
                 nn.init.zeros_(mod.bias)
         # start near a typical indoor depth: softplus(b) = 2.5 m
         nn.init.normal_(self.head.weight, std=1e-3)
+        assert self.head.bias is not None  # the head is made with a bias
         nn.init.constant_(self.head.bias, math.log(math.expm1(2.5)))
 
     def normalise(self, rgb_u8: torch.Tensor) -> torch.Tensor:

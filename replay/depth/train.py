@@ -161,7 +161,8 @@ def train_depth(data: str | os.PathLike[str], out: str | os.PathLike[str], *,
         model = model.to(device)
         channels_last = cfg.channels_last and device.type == "cpu"
         if channels_last:
-            model = model.to(memory_format=torch.channels_last)
+            # torch's overloads of Module.to omit memory_format, which Module.to takes (its docs)
+            model = model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         steps_per_epoch = math.ceil(len(train_ds) / cfg.batch_size)
         total = steps_per_epoch * cfg.epochs
@@ -198,7 +199,8 @@ def train_depth(data: str | os.PathLike[str], out: str | os.PathLike[str], *,
         seconds = time.perf_counter() - t0
         if bar is not None:
             bar.close()
-        model = model.to("cpu").to(memory_format=torch.contiguous_format)
+        # torch's overloads of Module.to omit memory_format (as above)
+        model = model.to("cpu").to(memory_format=torch.contiguous_format)  # type: ignore[call-overload]
         train_d = cfg.to_dict()
         # no wall-clock value in the checkpoint: the same data and seed give the same file
         train_d.update({"device": device.type, "samples": samples,

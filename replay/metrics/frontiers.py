@@ -10,6 +10,7 @@ It uses no planner and no code of the agent, so a planner fault cannot hide itse
 from __future__ import annotations
 
 import math
+from typing import Sequence
 
 import cv2
 import numpy as np
@@ -22,7 +23,7 @@ _EIGHT = ndimage.generate_binary_structure(2, 2)
 
 
 def reachable_frontiers(grid: OccupancyGrid, robot: tuple[float, float], robot_radius: float,
-                        min_size: float, exclude: list[tuple[float, float]] = (),
+                        min_size: float, exclude: Sequence[tuple[float, float]] = (),
                         exclude_radius: float = 0.25) -> list[tuple[float, float, float]]:
     """Frontiers of at least ``min_size`` metres that the robot could drive to.
 

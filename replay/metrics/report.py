@@ -17,7 +17,7 @@ import math
 import os
 from collections import defaultdict
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -161,7 +161,7 @@ def effects(rows: list[dict], n_boot: int = 1000, seed: int = 0) -> list[dict]:
                 return {k: sb[k] - sa[k] for k in EFFECT_METRICS}
 
             point = diff([r for s in scenes for r in by_var[a][s]], [r for s in scenes for r in by_var[b][s]])
-            boots = {k: [] for k in EFFECT_METRICS}
+            boots: dict[str, list[float]] = {k: [] for k in EFFECT_METRICS}
             for _ in range(n_boot):
                 pick = rng.integers(0, n, n)
                 sa, sb = [], []
@@ -222,8 +222,8 @@ def table_markdown(summary: dict, with_paper: bool = True) -> str:
     if with_paper:
         lines += ["", "The paper (31 scenes × 5 repeats, RGB-D, 240 s):", "",
                   "| Variant | Tracking losses | Finished scenes | Avg. finish time (s) |", "|---|---:|---:|---:|"]
-        for v, (lo, fi, ft) in PAPER_TABLE.items():
-            lines.append(f"| {PAPER_NAMES[v]} | {lo} | {fi} of 31 | {ft:.0f} |")
+        for v, (lo, fi, paper_ft) in PAPER_TABLE.items():
+            lines.append(f"| {PAPER_NAMES[v]} | {lo} | {fi} of 31 | {paper_ft:.0f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -257,7 +257,7 @@ def compare_markdown(rows: list[dict]) -> str:
 
 
 def report_markdown(summary: dict, rows: list[dict], figures: list[str], maps: list[str],
-                    compare: bool, warnings: list[str] = ()) -> str:
+                    compare: bool, warnings: Sequence[str] = ()) -> str:
     """``report.md``: the table, the figures, every session, and what the numbers mean."""
     n = len(rows)
     scenes = len({r["scene"] for r in rows})
@@ -425,7 +425,7 @@ def write_report(metrics: list[SessionMetrics], out_dir: Path, *, compare: bool 
     (out_dir / "table.md").write_text(table_markdown(summary) + ("\n" + effects_markdown(eff) if eff else ""))
     figures = []
     for size in ("small", "large"):
-        series = {}
+        series: dict[str, tuple[Sequence[float], Sequence[float]]] = {}
         for key, e in summary.items():
             pts = [(cp, c) for cp, c in ((int(k), v) for k, v in e[f"coverage_rel_{size}"].items()) if c is not None]
             if pts:

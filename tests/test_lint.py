@@ -12,12 +12,14 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _ruff() -> str | None:
+def _ruff() -> str:
     exe = Path(sys.executable).with_name("ruff")
-    return str(exe) if exe.exists() else shutil.which("ruff")
+    found = str(exe) if exe.exists() else shutil.which("ruff")
+    if found is None:  # the test extra installs it: a missing checker is a broken set-up, not a pass
+        pytest.fail("ruff (the test extra) is not installed: run `make setup`")
+    return found
 
 
-@pytest.mark.skipif(_ruff() is None, reason="ruff (the test extra) is not installed")
 def test_ruff_finds_nothing_in_the_code_tools_and_tests():
     r = subprocess.run([_ruff(), "check", "--no-cache", "replay", "recorder", "tools", "tests"], cwd=ROOT,
                        capture_output=True, text=True, timeout=300)

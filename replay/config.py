@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import math
 import tomllib
 from typing import Any, Iterable, get_type_hints
@@ -41,7 +42,7 @@ def param(default: Any, doc: str = "", *, key: str | None = None,
     Returns:
         A dataclass field.
     """
-    meta = {"doc": doc}
+    meta: dict[str, Any] = {"doc": doc}
     if key is not None:
         meta["key"] = key
     if range is not None:
@@ -49,7 +50,7 @@ def param(default: Any, doc: str = "", *, key: str | None = None,
     if choices is not None:
         meta["choices"] = tuple(choices)
     if isinstance(default, list):
-        return dataclasses.field(default_factory=lambda d=default: list(d), metadata=meta)
+        return dataclasses.field(default_factory=functools.partial(list, default), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
 
 

@@ -342,7 +342,8 @@ class AStar:
         heap = [(h[s], 0.0, s)]
         exp = 0
         theta, dist = self.any_angle, math.hypot
-        p = gp = pr = pc = 0
+        p = pr = pc = 0
+        gp = 0.0
         while heap:
             _, ng, u = heapq.heappop(heap)
             if u in closed:

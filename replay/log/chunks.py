@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import struct
 import zlib
-from typing import BinaryIO, Collection
+from typing import IO, Collection
 
 import zstandard
 
@@ -130,7 +130,7 @@ def chunk_messages(raw: bytes, *, channel_ids: Collection[int] | None = None, st
     return out
 
 
-def read_chunk(f: BinaryIO, offset: int, length: int) -> bytes:
+def read_chunk(f: IO[bytes], offset: int, length: int) -> bytes:
     """The chunk record at ``offset`` (its index's ``chunk_start_offset`` and ``chunk_length``).
 
     Raises:

@@ -62,7 +62,7 @@ class IndexedLog:
             return None
         try:
             f.seek(0)
-            reader = SeekingReader(f, validate_crcs=validate_crcs)
+            reader = SeekingReader(f.io(), validate_crcs=validate_crcs)
             summary = reader.get_summary()
         except PARSE_ERRORS as err:
             raise CorruptLogError(f"{path}: the summary section is corrupt") from err
@@ -129,7 +129,7 @@ class IndexedLog:
                     or (ids is not None and ci.message_index_offsets and ids.isdisjoint(ci.message_index_offsets)):
                 continue
             try:
-                out = chunk_messages(read_chunk(self._f, ci.chunk_start_offset, ci.chunk_length), channel_ids=ids,
+                out = chunk_messages(read_chunk(self._f.io(), ci.chunk_start_offset, ci.chunk_length), channel_ids=ids,
                                      start_ns=start_ns, end_ns=end_ns, validate_crc=self.validate_crcs)
             except CrcError as err:
                 raise CorruptLogError(f"{self.path}: CRC failure while reading messages") from err

@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 import struct
 from pathlib import Path
-from typing import Any, BinaryIO, Iterable, NamedTuple
+from typing import IO, Any, BinaryIO, Iterable, NamedTuple, cast
 
 import zstandard
 from mcap.exceptions import McapError
@@ -26,7 +26,7 @@ class TopicInfo(NamedTuple):
     """A topic of a log: its message type and how many messages it holds."""
 
     msgtype: str
-    count: int
+    count: int   # type: ignore[assignment]  # the public field name shadows tuple.count, as it always has
 
 
 def check_file(path: str | os.PathLike[str]) -> Path:
@@ -85,3 +85,7 @@ class BoundedFile:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._f, name)
+
+    def io(self) -> IO[bytes]:
+        """This file as the binary stream mcap's readers take (it reads, seeks and tells as one)."""
+        return cast(IO[bytes], self)

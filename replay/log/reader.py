@@ -94,7 +94,7 @@ class LogReader:
     def _read_header(self) -> Header:
         self._f.seek(0)
         try:
-            rec = next(StreamReader(self._f, record_size_limit=1 << 20).records)
+            rec = next(StreamReader(self._f.io(), record_size_limit=1 << 20).records)
         except (StopIteration, *PARSE_ERRORS) as err:
             raise CorruptLogError(f"{self.path}: the MCAP header does not parse") from err
         if not isinstance(rec, Header):

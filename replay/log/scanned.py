@@ -45,7 +45,7 @@ class ScannedLog:
         raises CorruptLogError, or is skipped when ``skip_corrupt``.
         """
         self._f.seek(0)
-        records = StreamReader(self._f, emit_chunks=True, record_size_limit=1 << 32).records
+        records = StreamReader(self._f.io(), emit_chunks=True, record_size_limit=1 << 32).records
         while True:
             offset = self._f.tell()
             try:

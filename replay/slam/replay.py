@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 
@@ -29,6 +29,10 @@ from replay.slam.config import SlamConfig
 from replay.slam.messages import SLAM_TOPICS, slam_messages
 from replay.log.topics import (CAMERA_INFO_TOPIC, CMD_VEL_TOPIC, DEPTH_TOPIC, GT_MAP_TOPIC, GT_POSE_TOPIC,
                                PREDICTED_DEPTH_TOPIC, RGB_TOPIC, TF_STATIC_TOPIC)
+
+if TYPE_CHECKING:
+    from replay.slam.oracle import OracleSlam
+    from replay.slam.slam import Slam
 
 RGB, DEPTH = RGB_TOPIC, DEPTH_TOPIC
 GT_POSE = GT_POSE_TOPIC
@@ -197,7 +201,7 @@ def resolve_mount_height(static: list, recorded: RecordedConfig, log: LogReader 
     return round(est.height_m, 3), est.describe(seen)
 
 
-def replay_slam(source: str | Path, output: str | Path | None, *, overrides: list[str] = (),
+def replay_slam(source: str | Path, output: str | Path | None, *, overrides: Sequence[str] = (),
                 depth_source: Callable[[np.ndarray], np.ndarray] | None = None, depth_label: str = "sensor",
                 check: bool = False, progress: bool = False, sensor_depth: bool = False,
                 localisation: str | None = None) -> ReplayResult:
@@ -253,6 +257,7 @@ def replay_slam(source: str | Path, output: str | Path | None, *, overrides: lis
         if check and loc != recorded_loc:
             raise ReplayError(f"{source} was recorded with {recorded_loc} localisation: --check replays it "
                               f"as recorded")
+        slam: Slam | OracleSlam
         if loc == "oracle":
             from replay.slam.oracle import OracleSlam
             if GT_POSE_TOPIC not in log.topics:

@@ -23,7 +23,11 @@ def large_scene():
 
 @pytest.fixture(scope="session")
 def recorded_log(tmp_path_factory):
-    """A real 8 s closed-loop session on the default scene (recorded once per test run)."""
+    """A real 8 s closed-loop session (bench31/03, orient, seed 0), recorded once per test run.
+
+    The one real log of the suite: the replay, export, import, figure and safety tests read it,
+    and the reliability suite derives its damaged copies from it.  Tests read or copy it and
+    never change it."""
     from recorder.config import make_config
     from recorder.session import Session
     path = tmp_path_factory.mktemp("logs") / "bench31_03_orient_s0.mcap"

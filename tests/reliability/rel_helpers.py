@@ -12,7 +12,7 @@ from pathlib import Path
 BIN = Path(sys.executable).parent
 REPLAY = str(BIN / "vslam-replay")
 RECORD = str(BIN / "vslam-record")
-TIMEOUT_S = 120   # a command that runs longer on a 5 s log hangs
+TIMEOUT_S = 120   # a command that runs longer on the 8 s recorded log (conftest.py) hangs
 
 
 @dataclass

@@ -70,9 +70,9 @@ def test_a_bad_config_file_names_its_key(text, needles, tmp_path: Path, capsys) 
 
 
 @pytest.mark.parametrize("override,needles", SLAM_CASES, ids=[c[0] for c in SLAM_CASES])
-def test_a_bad_slam_override_names_its_key(override, needles, reference_log: Path, tmp_path: Path,
+def test_a_bad_slam_override_names_its_key(override, needles, recorded_log: Path, tmp_path: Path,
                                            capsys) -> None:
-    o = run_inproc(replay_main, ["slam", str(reference_log), "--set", override,
+    o = run_inproc(replay_main, ["slam", str(recorded_log), "--set", override,
                                  "-o", str(tmp_path / "d.mcap")], capsys)
     assert_user_error(o, *needles)
     assert leftovers(tmp_path, "d.mcap") == []

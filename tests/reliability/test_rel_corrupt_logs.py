@@ -57,10 +57,10 @@ def _check_fatal(o, folder: Path, out_name: str | None) -> None:
 
 
 @pytest.fixture(scope="module")
-def damaged(reference_log: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+def damaged(recorded_log: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("damaged")
     kinds = FATAL + ("truncated_after_data", "zero_footer", "other_topics")
-    return {k: make(k, reference_log, d) for k in kinds}
+    return {k: make(k, recorded_log, d) for k in kinds}
 
 
 @pytest.mark.parametrize("command", list(COMMANDS))
@@ -73,7 +73,7 @@ def test_every_command_refuses_a_damaged_or_foreign_log_with_one_line(damage, co
 
 @pytest.mark.parametrize("damage", ["truncated_after_data", "zero_footer"])
 @pytest.mark.parametrize("command", list(COMMANDS))
-def test_a_torn_log_is_read_up_to_the_damage_or_refused_cleanly(damage, command, damaged, reference_log,
+def test_a_torn_log_is_read_up_to_the_damage_or_refused_cleanly(damage, command, damaged, recorded_log,
                                                                 tmp_path, capsys) -> None:
     log = damaged[damage]
     o, out_name = _run(command, log, tmp_path, capsys, subprocess=False)
@@ -90,14 +90,14 @@ def test_a_torn_log_is_read_up_to_the_damage_or_refused_cleanly(damage, command,
         _check_fatal(o, tmp_path, out_name)
 
 
-def test_info_on_a_torn_log_counts_exactly_the_messages_of_its_complete_chunks(damaged, reference_log,
+def test_info_on_a_torn_log_counts_exactly_the_messages_of_its_complete_chunks(damaged, recorded_log,
                                                                               capsys) -> None:
     from replay.log import LogReader
     log = damaged["truncated_after_data"]
     size = log.stat().st_size
-    whole = [c for c in chunks(reference_log.read_bytes()) if c[0] + c[1] <= size]
-    t_end = max(_chunk_end_ns(reference_log.read_bytes(), c[0]) for c in whole)
-    with LogReader(reference_log) as r:
+    whole = [c for c in chunks(recorded_log.read_bytes()) if c[0] + c[1] <= size]
+    t_end = max(_chunk_end_ns(recorded_log.read_bytes(), c[0]) for c in whole)
+    with LogReader(recorded_log) as r:
         expected = sum(1 for m in r.messages(decode="raw") if m.log_time_ns <= t_end)
     o = run_inproc(main, ["info", str(log), "--json"], capsys)
     info = json.loads(o.out.strip().splitlines()[-1])
@@ -136,8 +136,8 @@ def test_console_scripts_give_one_line_on_a_corrupt_chunk(command, damaged, tmp_
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize("damage", ["truncated", "flipped"])
-def test_seeded_damage_through_every_console_script(damage, seed, reference_log, tmp_path) -> None:
-    log = make(damage, reference_log, tmp_path, seed)
+def test_seeded_damage_through_every_console_script(damage, seed, recorded_log, tmp_path) -> None:
+    log = make(damage, recorded_log, tmp_path, seed)
     for command in COMMANDS:
         out_dir = tmp_path / command
         out_dir.mkdir()

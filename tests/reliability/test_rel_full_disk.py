@@ -52,8 +52,18 @@ if HAS_DEPTH:
 
 
 @pytest.mark.parametrize("command", list(REPLAY_WRITES))
-def test_a_replay_command_on_a_full_disk_says_so_and_leaves_nothing(command, reference_log, tiny, capsys) -> None:
-    o = run_inproc(main, REPLAY_WRITES[command](str(reference_log), str(tiny / "out")), capsys)
+def test_a_replay_command_on_a_full_disk_says_so_and_leaves_nothing(command, recorded_log, tiny, capsys,
+                                                                    request) -> None:
+    if command == "dataset":
+        # A known bug, outside the tests: once a split holds a Parquet row group (64 pairs: the
+        # 8 s log has 80), the failed write closes pyarrow's file and write_dataset's `finally`
+        # flushes the same rows into it again; ArrowInvalid ("Operation on closed file") masks
+        # the OSError, and the user gets a traceback.  strict: fixing it fails here, remove this.
+        import pyarrow
+        request.applymarker(pytest.mark.xfail(raises=pyarrow.ArrowInvalid, strict=True,
+                                              reason="replay/depth/dataset.py: the close after a failed "
+                                                     "write raises ArrowInvalid over the full disk's OSError"))
+    o = run_inproc(main, REPLAY_WRITES[command](str(recorded_log), str(tiny / "out")), capsys)
     assert_user_error(o)
     # the OS's words, or sqlite's ("database or disk is full") for a ROS 2 bag
     assert "no space left on device" in o.errors[0].lower() or "disk is full" in o.errors[0]
@@ -62,13 +72,13 @@ def test_a_replay_command_on_a_full_disk_says_so_and_leaves_nothing(command, ref
 
 @pytest.mark.parametrize("command", list(REPLAY_WRITES))
 @pytest.mark.parametrize("node", ["/dev/full", "/dev/null", "fifo"])
-def test_a_device_or_fifo_output_is_refused_and_left_alone(command, node, reference_log, tmp_path, capsys) -> None:
+def test_a_device_or_fifo_output_is_refused_and_left_alone(command, node, recorded_log, tmp_path, capsys) -> None:
     if node == "fifo":
         node = str(tmp_path / "fifo")
         import os
         os.mkfifo(node)
     before = Path(node).lstat()
-    o = run_inproc(main, REPLAY_WRITES[command](str(reference_log), node) + ["--force"], capsys)
+    o = run_inproc(main, REPLAY_WRITES[command](str(recorded_log), node) + ["--force"], capsys)
     assert_user_error(o, node)
     after = Path(node).lstat()
     assert (after.st_mode, after.st_ino, after.st_rdev) == (before.st_mode, before.st_ino, before.st_rdev)

@@ -43,12 +43,12 @@ def evil(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 @pytest.fixture(scope="module")
-def pairs(reference_log: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+def pairs(recorded_log: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     if not HAS_DEPTH:
         pytest.skip("replay.depth is not there yet")
     out = tmp_path_factory.mktemp("pairs") / "pairs"
     from replay.depth.dataset import write_dataset
-    write_dataset([str(reference_log)], str(out), stride=5, val_scenes=[], test_scenes=[], val_frac=0.0,
+    write_dataset([str(recorded_log)], str(out), stride=5, val_scenes=[], test_scenes=[], val_frac=0.0,
                   test_frac=0.0)
     return out
 
@@ -64,7 +64,7 @@ def test_the_checkpoint_loader_refuses_a_malicious_pickle(kind, evil) -> None:
 
 @pytest.mark.parametrize("kind", ["zipped", "legacy"])
 @pytest.mark.parametrize("command", ["slam", "session", "eval-depth", "train-depth"])
-def test_every_command_that_loads_a_checkpoint_refuses_a_malicious_pickle(command, kind, evil, reference_log,
+def test_every_command_that_loads_a_checkpoint_refuses_a_malicious_pickle(command, kind, evil, recorded_log,
                                                                           tmp_path, capsys, request) -> None:
     ckpt = str(evil[kind])
     out = tmp_path / "out"
@@ -72,7 +72,7 @@ def test_every_command_that_loads_a_checkpoint_refuses_a_malicious_pickle(comman
         o = run_inproc(record_main, ["session", "--scene", "bench31/03", "--mode", "mono", "--depth-model", ckpt,
                                      "--duration", "1", "-o", str(out)], capsys)
     elif command == "slam":
-        o = run_inproc(replay_main, ["slam", str(reference_log), "--depth", f"net:{ckpt}", "-o", str(out)], capsys)
+        o = run_inproc(replay_main, ["slam", str(recorded_log), "--depth", f"net:{ckpt}", "-o", str(out)], capsys)
     else:
         data = str(request.getfixturevalue("pairs"))
         args = (["eval-depth", data, ckpt, "--split", "train", "--device", "cpu"] if command == "eval-depth" else
@@ -90,14 +90,14 @@ HOSTILE_NAMES = ["../../escape.txt", "/tmp/vslam-escape-absolute.txt", "a/b/../.
 
 
 @pytest.fixture(scope="module")
-def hostile_log(reference_log: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The reference session plus oversized and oddly named metadata and attachments."""
+def hostile_log(recorded_log: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The recorded session plus oversized and oddly named metadata and attachments."""
     from mcap.records import Attachment, Channel, Message, Metadata, Schema
 
     from replay.log import LogReader, LogWriter
     out = tmp_path_factory.mktemp("hostile") / "hostile.mcap"
     rng = __import__("numpy").random.default_rng(0)
-    with LogReader(reference_log) as r, LogWriter(out) as w:
+    with LogReader(recorded_log) as r, LogWriter(out) as w:
         schemas, topics = {}, {}
         for rec in r.records():
             if isinstance(rec, Schema):

@@ -30,10 +30,11 @@ def _sha(p: Path) -> str:
     return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
-def test_recording_the_same_session_twice_gives_identical_bytes(tmp_path):
-    a = _record(tmp_path / "a.mcap", seed=3)
-    b = _record(tmp_path / "b.mcap", seed=3)
-    assert _sha(a) == _sha(b)
+def test_recording_the_same_session_twice_gives_identical_bytes(tmp_path, recorded_log):
+    # the shared log (conftest.py: bench31/03, orient, 8 s, seed 0), recorded again here, later
+    # in the same run: the same settings give the same bytes whatever ran in between
+    again = _record(tmp_path / "again.mcap", seed=0, duration=8.0)
+    assert _sha(again) == _sha(recorded_log)
 
 
 def test_different_seeds_give_different_files(tmp_path):
@@ -42,17 +43,16 @@ def test_different_seeds_give_different_files(tmp_path):
     assert _sha(a) != _sha(b)
 
 
-def test_log_holds_every_topic_at_plausible_rates(tmp_path):
-    p = _record(tmp_path / "s.mcap", duration=4.0)
-    with LogReader(p) as log:
+def test_log_holds_every_topic_at_plausible_rates(recorded_log):
+    with LogReader(recorded_log) as log:
         topics = log.topics
         meta = log.metadata()
         attachments = log.attachments()
         assert log.complete
     for t in ("/camera/color/image_raw", "/camera/depth/image_raw", "/camera/color/camera_info", "/tf",
               "/cmd_vel", "/slam/odom", "/slam/status", "/ground_truth/pose"):
-        assert topics[t].count == 40, t  # 10 Hz for 4 s
-    assert 3 <= topics["/slam/map"].count <= 5  # 1 Hz
+        assert topics[t].count == 80, t  # 10 Hz for 8 s
+    assert 7 <= topics["/slam/map"].count <= 9  # 1 Hz
     for t in ("/tf_static", "/ground_truth/map"):
         assert topics[t].count == 1
     for t in ("/explore/frontiers", "/plan"):

@@ -69,6 +69,7 @@ def test_slam_consumed_the_logged_depth_bits_for_16uc1(tmp_path):
     assert depth.dtype.name == "uint16"
 
 
+@pytest.mark.slow
 def test_the_robot_explores_beyond_its_initial_look_around(tmp_path):
     p = _record(tmp_path / "x.mcap", duration=60.0)
     m = evaluate_log(p)
@@ -76,6 +77,21 @@ def test_the_robot_explores_beyond_its_initial_look_around(tmp_path):
     _, at_60 = m.coverage_at(60.0)
     assert at_60 >= after_look_around + 0.05, (after_look_around, at_60)
     assert m.path_length_m > 2.0
+
+
+def test_without_the_look_around_the_robot_drives_out_at_once_and_sees_more(tmp_path):
+    """The default run's closed-loop exploration check (the 60 s session above is slow): with
+    the 12 s look-around off the explorer plans from the first tick, and 12 s of driving reach
+    well beyond what the start pose saw."""
+    cfg = make_config("orient", ["recorder.duration=12", "follower.look_around=false"])
+    p = tmp_path / "go.mcap"
+    Session(SCENE, cfg, seed=0).run(p)
+    m = evaluate_log(p)
+    _, at_start = m.coverage_at(1.0)
+    _, at_12 = m.coverage_at(12.0)
+    assert at_12 >= at_start + 0.05, (at_start, at_12)
+    assert m.path_length_m > 1.0
+    assert m.time_shares["look_around"] == 0.0 and m.time_shares["drive"] > 0.3
 
 
 def _start_cli(out: Path, duration: float = 120.0, *extra: str) -> subprocess.Popen:

@@ -60,6 +60,7 @@ def test_sweep_cli_summarises_and_rejects_bad_input(tmp_path):
         assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_the_ray_backend_runs_the_same_jobs(tmp_path):
     pytest.importorskip("ray")
     import os
@@ -89,6 +90,7 @@ def test_an_output_folder_of_an_incompatible_sweep_is_refused(tmp_path):
     assert len(merged) == 4
 
 
+@pytest.mark.slow
 def test_a_job_killed_mid_run_is_redone_and_finished_logs_are_untouched(tmp_path):
     import os
     import signal

@@ -125,6 +125,9 @@ def _assert_bounded(rows: list[dict]) -> None:
         assert r["lost_s"] <= CHUNK_S + TICK_S + 0.3, r
 
 
+# Both slow (SIGKILL runs of the console script, over 10 s each); the default run kills a recording
+# in tests/test_session.py and a log writer in tests/test_log_writer_reader.py.
+@pytest.mark.slow
 def test_a_recording_killed_at_two_random_moments_loses_at_most_a_chunk(tmp_path: Path) -> None:
     _assert_bounded(_kill_at_random(tmp_path, 2, duration=6.0, seed=1))
 

@@ -109,11 +109,15 @@ def _wait_for_data(out: Path, min_bytes: int = 400_000, timeout: float = 120.0) 
     raise AssertionError("the recording wrote nothing")
 
 
-def _replay(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "replay.cli", *args], capture_output=True, text=True)
+def _replay(capsys, *args: str) -> tuple[int, str, str]:
+    """A vslam-replay command in this process (a console script's start costs seconds)."""
+    from replay.cli import main
+    rc = main(list(args))
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
 
 
-def test_a_sigkilled_recording_is_readable_and_recoverable(tmp_path, recorded_log):
+def test_a_sigkilled_recording_is_readable_and_recoverable(tmp_path, recorded_log, capsys):
     """Killed while it records over an earlier log (--force): the earlier log is untouched, and
     the new recording is in its .partial, which info reads and recover completes."""
     import json
@@ -129,13 +133,13 @@ def test_a_sigkilled_recording_is_readable_and_recoverable(tmp_path, recorded_lo
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
     assert out.read_bytes() == before
-    info = _replay("info", str(part), "--json")
-    assert info.returncode == 0, info.stderr
-    facts = json.loads(info.stdout.strip().splitlines()[-1])
+    rc, out_text, err = _replay(capsys, "info", str(part), "--json")
+    assert rc == 0, err
+    facts = json.loads(out_text.strip().splitlines()[-1])
     assert facts["complete"] is False
     assert facts["topics"]["/camera/color/image_raw"]["count"] > 0
-    rec = _replay("recover", str(part), "-o", str(tmp_path / "fixed.mcap"))
-    assert rec.returncode == 0, rec.stderr
+    rc, _, err = _replay(capsys, "recover", str(part), "-o", str(tmp_path / "fixed.mcap"))
+    assert rc == 0, err
     with LogReader(tmp_path / "fixed.mcap") as log:
         assert log.complete
         assert log.topics["/camera/color/image_raw"].count == facts["topics"]["/camera/color/image_raw"]["count"]

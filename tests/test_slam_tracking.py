@@ -134,12 +134,19 @@ def _out_and_back(world) -> list:
 
 
 def test_loop_back_to_the_start_closes_and_shrinks_the_final_error(world):
+    # one drive, rendered once: both SLAM runs see the same frames (renders are deterministic)
+    actions = _out_and_back(world)
+    start = world.pose
+    frames = []
+    for a in actions:
+        frames.append(world.render())
+        if a is not None:
+            world.step(a)
     errors = {}
     for loop in (False, True):
-        actions = _out_and_back(world)
         cfg = apply_overrides(SlamConfig(), [f"RGBD/LoopClosure={'true' if loop else 'false'}"])
         slam = Slam(cfg, SLAM_CAMERA)
-        start, outs = _run(world, slam, actions)
+        outs = [slam.step(rgb, depth, k * DT_NS) for k, (rgb, depth) in enumerate(frames)]
         dist, dyaw = _error(world, start, outs[-1])
         errors[loop] = (dist, dyaw, outs[-1].n_loop_closures)
     assert errors[False][2] == 0 and errors[True][2] >= 1

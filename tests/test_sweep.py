@@ -47,17 +47,24 @@ def test_a_hanging_job_is_retried_a_bounded_number_of_times_and_the_sweep_goes_o
     assert run_job(ok, str(tmp_path), retries=1).status == "done"
 
 
-def test_sweep_cli_summarises_and_rejects_bad_input(tmp_path):
+def test_sweep_cli_summarises_and_rejects_bad_input(tmp_path, capsys):
+    from recorder.cli import main
     cli = [sys.executable, "-m", "recorder.cli", "sweep", "-q"]
     r = subprocess.run(cli + ["--suite", "bench31", "--scenes", "01", "--variants", "orient", "--duration", "1",
                               "-o", str(tmp_path / "s")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert "1 job: 1 done, 0 skipped, 0 failed" in r.stdout
+    # the refusals, through the same entry point in this process (a console script's start costs seconds)
     for bad, needle in ((["--suite", "nosuch"], "unknown suite"), (["--suite", "bench31", "--variants", "x"],
                                                                   "unknown variant"),
                         (["--suite", "bench31", "--repeats", "0"], "at least 1")):
-        r = subprocess.run(cli + bad + ["-o", str(tmp_path / "t")], capture_output=True, text=True)
-        assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1
+        try:
+            rc = main(["sweep", "-q", *bad, "-o", str(tmp_path / "t")])
+        except SystemExit as e:   # argparse's usage errors
+            rc = e.code
+        err = capsys.readouterr().err
+        assert rc == 2 and needle in err and len(err.strip().splitlines()) == 1, err
+        assert not (tmp_path / "t").exists()
 
 
 @pytest.mark.slow

@@ -72,11 +72,22 @@ def test_toml_file_overrides_apply(tmp_path):
         make_config("orient", toml_path=p)
 
 
-def test_the_default_tree_round_trips_through_the_toml_a_log_stores():
-    from recorder.config import config_from_toml, config_to_toml
-    for variant in VARIANTS:
-        cfg = make_config(variant, ["slam.Grid/CellSize=0.1"])
-        assert config_from_toml(config_to_toml(cfg)) == cfg
+def test_a_logs_recorded_configuration_is_what_config_show_printed_and_reruns_the_session(recorded_log, tmp_path,
+                                                                                         capsys):
+    """`vslam-record config show` prints the tree a session would record; `vslam-replay info LOG
+    --config` prints the one it did record; given back as --config it is that session's tree."""
+    from recorder.cli import main as record
+    from replay.cli import main as replay
+    # the shared log's settings (conftest.py): bench31/03, orient, 8 s, seed 0
+    assert record(["config", "show", "--variant", "orient", "--set", "recorder.duration=8"]) == 0
+    shown = capsys.readouterr().out
+    assert replay(["info", str(recorded_log), "--config"]) == 0
+    stored = capsys.readouterr().out
+    assert stored == shown
+    p = tmp_path / "from_log.toml"
+    p.write_text(stored)
+    assert make_config(None, toml_path=p) == make_config("orient", ["recorder.duration=8"])
+    assert config_from_toml(stored) == make_config("orient", ["recorder.duration=8"])
 
 
 def test_docs_configuration_md_is_generated_from_the_tree_as_it_is(tmp_path):

@@ -158,6 +158,18 @@ def test_sigint_finishes_the_file_cleanly(tmp_path):
         assert log.metadata()["result"]["interrupted"] == "true"
 
 
+def _record_cli(capsys, *argv: str) -> tuple[int, str]:
+    """vslam-record's entry point in this process: (exit code, stderr).  The refusals come before
+    anything runs, and a console script's start costs seconds; the console script itself refuses
+    a session in test_exploration (and in the slow reliability tests)."""
+    from recorder.cli import main
+    try:
+        rc = main(list(argv))
+    except SystemExit as e:   # argparse's usage errors
+        rc = e.code
+    return rc, capsys.readouterr().err
+
+
 @pytest.mark.parametrize("args,needle", [
     (["--scene", "bench31/99"], "members 01 to 31"),
     (["--scene", "apartment:1:5"], "impossible"),
@@ -166,37 +178,35 @@ def test_sigint_finishes_the_file_cleanly(tmp_path):
     (["--duration", "-3"], "positive"),
     (["--set", "explore.gain_scal=1"], "gain_scale"),
 ])
-def test_bad_session_arguments_exit_2_with_one_line(tmp_path, args, needle):
+def test_bad_session_arguments_exit_2_with_one_line(tmp_path, args, needle, capsys):
     base = {"--scene": SCENE}
     argv = ["session", "-o", str(tmp_path / "o.mcap")]
     if "--scene" not in args:
         argv += ["--scene", base["--scene"]]
-    r = subprocess.run([sys.executable, "-m", "recorder.cli", *argv, *args], capture_output=True, text=True)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and needle in lines[0], r.stderr
+    rc, err = _record_cli(capsys, *argv, *args)
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], err
     assert not (tmp_path / "o.mcap").exists()
 
 
-def test_an_existing_output_is_not_overwritten_without_force(tmp_path):
+def test_an_existing_output_is_not_overwritten_without_force(tmp_path, capsys):
     out = tmp_path / "o.mcap"
     out.write_bytes(b"precious")
-    r = subprocess.run([sys.executable, "-m", "recorder.cli", "session", "--scene", SCENE, "-o", str(out)],
-                       capture_output=True, text=True)
-    assert r.returncode == 2 and "--force" in r.stderr
+    rc, err = _record_cli(capsys, "session", "--scene", SCENE, "-o", str(out))
+    assert rc == 2 and "--force" in err
     assert out.read_bytes() == b"precious"
 
 
-def test_a_device_as_the_output_is_refused_with_one_clear_line():
+def test_a_device_as_the_output_is_refused_with_one_clear_line(capsys):
     """A log is recorded beside its output and moved into place, which would replace the node
     itself: /dev/full is refused before anything runs (a full disk: the tiny tmpfs test below)."""
     import stat
     before = os.stat("/dev/full")
-    r = subprocess.run([sys.executable, "-m", "recorder.cli", "session", "--scene", SCENE, "--duration", "3",
-                        "-o", "/dev/full", "--force", "-q"], capture_output=True, text=True)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "not a regular file" in lines[0], r.stderr
+    rc, err = _record_cli(capsys, "session", "--scene", SCENE, "--duration", "3", "-o", "/dev/full", "--force", "-q")
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "not a regular file" in lines[0], err
     after = os.stat("/dev/full")
     assert stat.S_ISCHR(after.st_mode) and after.st_rdev == before.st_rdev
 

@@ -65,11 +65,23 @@ def test_replay_with_another_cell_size_writes_a_derived_log(recorded_log, tmp_pa
     assert r.returncode == 2 and "--force" in r.stderr
 
 
-def test_unknown_slam_parameter_is_named(recorded_log, tmp_path):
-    r = _replay("slam", str(recorded_log), "--set", "Grid/CelSize=0.1", "-o", str(tmp_path / "o.mcap"))
-    assert r.returncode == 2
-    assert "Grid/CelSize" in r.stderr and "Grid/CellSize" in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1
+def _replay_here(capsys, *args: str) -> tuple[int, str]:
+    """vslam-replay's entry point in this process, for refusals (a console script's start costs
+    seconds; the console scripts themselves run above and in tests/reliability): (exit code, stderr)."""
+    from replay.cli import main
+    try:
+        rc = main(list(args))
+    except SystemExit as e:   # argparse's usage errors
+        rc = e.code
+    return rc, capsys.readouterr().err
+
+
+def test_unknown_slam_parameter_is_named(recorded_log, tmp_path, capsys):
+    rc, err = _replay_here(capsys, "slam", str(recorded_log), "--set", "Grid/CelSize=0.1",
+                           "-o", str(tmp_path / "o.mcap"))
+    assert rc == 2
+    assert "Grid/CelSize" in err and "Grid/CellSize" in err
+    assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o.mcap").exists()
 
 
@@ -96,11 +108,11 @@ def test_eval_writes_the_report_with_the_issue_keys(recorded_log, tmp_path):
     assert "coverage_small.png" not in (tmp_path / "report" / "report.md").read_text()
 
 
-def test_eval_refuses_an_existing_report_and_bad_inputs(tmp_path):
+def test_eval_refuses_an_existing_report_and_bad_inputs(tmp_path, capsys):
     (tmp_path / "report").mkdir()
-    r = _replay("eval", str(tmp_path), "-o", str(tmp_path / "report"))
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    rc, err = _replay_here(capsys, "eval", str(tmp_path), "-o", str(tmp_path / "report"))
+    assert rc == 2 and len(err.strip().splitlines()) == 1
     (tmp_path / "bad.mcap").write_bytes(b"\x89PNG\r\n\x1a\n" + b"0" * 100)
-    r = _replay("eval", str(tmp_path / "bad.mcap"), "-o", str(tmp_path / "r2"))
-    assert r.returncode == 2 and "Traceback" not in r.stderr
+    rc, err = _replay_here(capsys, "eval", str(tmp_path / "bad.mcap"), "-o", str(tmp_path / "r2"))
+    assert rc == 2 and "Traceback" not in err
     assert not (tmp_path / "r2").exists()

@@ -30,10 +30,11 @@ def _sha(p: Path) -> str:
     return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
-def test_recording_the_same_session_twice_gives_identical_bytes(tmp_path):
-    a = _record(tmp_path / "a.mcap", seed=3)
-    b = _record(tmp_path / "b.mcap", seed=3)
-    assert _sha(a) == _sha(b)
+def test_recording_the_same_session_twice_gives_identical_bytes(tmp_path, recorded_log):
+    # the shared log (conftest.py: bench31/03, orient, 8 s, seed 0), recorded again here, later
+    # in the same run: the same settings give the same bytes whatever ran in between
+    again = _record(tmp_path / "again.mcap", seed=0, duration=8.0)
+    assert _sha(again) == _sha(recorded_log)
 
 
 def test_different_seeds_give_different_files(tmp_path):
@@ -42,17 +43,16 @@ def test_different_seeds_give_different_files(tmp_path):
     assert _sha(a) != _sha(b)
 
 
-def test_log_holds_every_topic_at_plausible_rates(tmp_path):
-    p = _record(tmp_path / "s.mcap", duration=4.0)
-    with LogReader(p) as log:
+def test_log_holds_every_topic_at_plausible_rates(recorded_log):
+    with LogReader(recorded_log) as log:
         topics = log.topics
         meta = log.metadata()
         attachments = log.attachments()
         assert log.complete
     for t in ("/camera/color/image_raw", "/camera/depth/image_raw", "/camera/color/camera_info", "/tf",
               "/cmd_vel", "/slam/odom", "/slam/status", "/ground_truth/pose"):
-        assert topics[t].count == 40, t  # 10 Hz for 4 s
-    assert 3 <= topics["/slam/map"].count <= 5  # 1 Hz
+        assert topics[t].count == 80, t  # 10 Hz for 8 s
+    assert 7 <= topics["/slam/map"].count <= 9  # 1 Hz
     for t in ("/tf_static", "/ground_truth/map"):
         assert topics[t].count == 1
     for t in ("/explore/frontiers", "/plan"):
@@ -69,6 +69,7 @@ def test_slam_consumed_the_logged_depth_bits_for_16uc1(tmp_path):
     assert depth.dtype.name == "uint16"
 
 
+@pytest.mark.slow
 def test_the_robot_explores_beyond_its_initial_look_around(tmp_path):
     p = _record(tmp_path / "x.mcap", duration=60.0)
     m = evaluate_log(p)
@@ -76,6 +77,21 @@ def test_the_robot_explores_beyond_its_initial_look_around(tmp_path):
     _, at_60 = m.coverage_at(60.0)
     assert at_60 >= after_look_around + 0.05, (after_look_around, at_60)
     assert m.path_length_m > 2.0
+
+
+def test_without_the_look_around_the_robot_drives_out_at_once_and_sees_more(tmp_path):
+    """The default run's closed-loop exploration check (the 60 s session above is slow): with
+    the 12 s look-around off the explorer plans from the first tick, and 12 s of driving reach
+    well beyond what the start pose saw."""
+    cfg = make_config("orient", ["recorder.duration=12", "follower.look_around=false"])
+    p = tmp_path / "go.mcap"
+    Session(SCENE, cfg, seed=0).run(p)
+    m = evaluate_log(p)
+    _, at_start = m.coverage_at(1.0)
+    _, at_12 = m.coverage_at(12.0)
+    assert at_12 >= at_start + 0.05, (at_start, at_12)
+    assert m.path_length_m > 1.0
+    assert m.time_shares["look_around"] == 0.0 and m.time_shares["drive"] > 0.3
 
 
 def _start_cli(out: Path, duration: float = 120.0, *extra: str) -> subprocess.Popen:
@@ -93,11 +109,15 @@ def _wait_for_data(out: Path, min_bytes: int = 400_000, timeout: float = 120.0) 
     raise AssertionError("the recording wrote nothing")
 
 
-def _replay(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "replay.cli", *args], capture_output=True, text=True)
+def _replay(capsys, *args: str) -> tuple[int, str, str]:
+    """A vslam-replay command in this process (a console script's start costs seconds)."""
+    from replay.cli import main
+    rc = main(list(args))
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
 
 
-def test_a_sigkilled_recording_is_readable_and_recoverable(tmp_path, recorded_log):
+def test_a_sigkilled_recording_is_readable_and_recoverable(tmp_path, recorded_log, capsys):
     """Killed while it records over an earlier log (--force): the earlier log is untouched, and
     the new recording is in its .partial, which info reads and recover completes."""
     import json
@@ -113,13 +133,13 @@ def test_a_sigkilled_recording_is_readable_and_recoverable(tmp_path, recorded_lo
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
     assert out.read_bytes() == before
-    info = _replay("info", str(part), "--json")
-    assert info.returncode == 0, info.stderr
-    facts = json.loads(info.stdout.strip().splitlines()[-1])
+    rc, out_text, err = _replay(capsys, "info", str(part), "--json")
+    assert rc == 0, err
+    facts = json.loads(out_text.strip().splitlines()[-1])
     assert facts["complete"] is False
     assert facts["topics"]["/camera/color/image_raw"]["count"] > 0
-    rec = _replay("recover", str(part), "-o", str(tmp_path / "fixed.mcap"))
-    assert rec.returncode == 0, rec.stderr
+    rc, _, err = _replay(capsys, "recover", str(part), "-o", str(tmp_path / "fixed.mcap"))
+    assert rc == 0, err
     with LogReader(tmp_path / "fixed.mcap") as log:
         assert log.complete
         assert log.topics["/camera/color/image_raw"].count == facts["topics"]["/camera/color/image_raw"]["count"]
@@ -138,6 +158,18 @@ def test_sigint_finishes_the_file_cleanly(tmp_path):
         assert log.metadata()["result"]["interrupted"] == "true"
 
 
+def _record_cli(capsys, *argv: str) -> tuple[int, str]:
+    """vslam-record's entry point in this process: (exit code, stderr).  The refusals come before
+    anything runs, and a console script's start costs seconds; the console script itself refuses
+    a session in test_exploration (and in the slow reliability tests)."""
+    from recorder.cli import main
+    try:
+        rc = main(list(argv))
+    except SystemExit as e:   # argparse's usage errors
+        rc = e.code
+    return rc, capsys.readouterr().err
+
+
 @pytest.mark.parametrize("args,needle", [
     (["--scene", "bench31/99"], "members 01 to 31"),
     (["--scene", "apartment:1:5"], "impossible"),
@@ -146,37 +178,35 @@ def test_sigint_finishes_the_file_cleanly(tmp_path):
     (["--duration", "-3"], "positive"),
     (["--set", "explore.gain_scal=1"], "gain_scale"),
 ])
-def test_bad_session_arguments_exit_2_with_one_line(tmp_path, args, needle):
+def test_bad_session_arguments_exit_2_with_one_line(tmp_path, args, needle, capsys):
     base = {"--scene": SCENE}
     argv = ["session", "-o", str(tmp_path / "o.mcap")]
     if "--scene" not in args:
         argv += ["--scene", base["--scene"]]
-    r = subprocess.run([sys.executable, "-m", "recorder.cli", *argv, *args], capture_output=True, text=True)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and needle in lines[0], r.stderr
+    rc, err = _record_cli(capsys, *argv, *args)
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], err
     assert not (tmp_path / "o.mcap").exists()
 
 
-def test_an_existing_output_is_not_overwritten_without_force(tmp_path):
+def test_an_existing_output_is_not_overwritten_without_force(tmp_path, capsys):
     out = tmp_path / "o.mcap"
     out.write_bytes(b"precious")
-    r = subprocess.run([sys.executable, "-m", "recorder.cli", "session", "--scene", SCENE, "-o", str(out)],
-                       capture_output=True, text=True)
-    assert r.returncode == 2 and "--force" in r.stderr
+    rc, err = _record_cli(capsys, "session", "--scene", SCENE, "-o", str(out))
+    assert rc == 2 and "--force" in err
     assert out.read_bytes() == b"precious"
 
 
-def test_a_device_as_the_output_is_refused_with_one_clear_line():
+def test_a_device_as_the_output_is_refused_with_one_clear_line(capsys):
     """A log is recorded beside its output and moved into place, which would replace the node
     itself: /dev/full is refused before anything runs (a full disk: the tiny tmpfs test below)."""
     import stat
     before = os.stat("/dev/full")
-    r = subprocess.run([sys.executable, "-m", "recorder.cli", "session", "--scene", SCENE, "--duration", "3",
-                        "-o", "/dev/full", "--force", "-q"], capture_output=True, text=True)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "not a regular file" in lines[0], r.stderr
+    rc, err = _record_cli(capsys, "session", "--scene", SCENE, "--duration", "3", "-o", "/dev/full", "--force", "-q")
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "not a regular file" in lines[0], err
     after = os.stat("/dev/full")
     assert stat.S_ISCHR(after.st_mode) and after.st_rdev == before.st_rdev
 

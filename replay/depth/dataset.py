@@ -211,6 +211,18 @@ class _SplitWriter:
         self._flush()
         self._close_shard()
 
+    def abort(self) -> None:
+        """Let go of the open shard without writing more: the dataset failed, and its folder is
+        discarded (a failed write has closed pyarrow's file already; writing again would raise
+        over the error that ended the dataset)."""
+        self._rows = []
+        if self._writer is not None:
+            try:
+                self._writer.close()
+            except (OSError, ValueError):   # pyarrow's errors are both (ArrowIOError, ArrowInvalid)
+                pass
+            self._writer = None
+
 
 @dataclass
 class DatasetSummary:
@@ -285,11 +297,15 @@ def write_dataset(inputs: Sequence[str | os.PathLike[str]], out: str | os.PathLi
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix(pairs=sum(x.pairs for x in writers.values()))
+            for w in writers.values():
+                w.close()
+        except BaseException:
+            for w in writers.values():
+                w.abort()
+            raise
         finally:
             if bar is not None:
                 bar.close()
-            for w in writers.values():
-                w.close()
         total = sum(w.pairs for w in writers.values())
         if total == 0:
             raise DepthError(f"no image–depth pairs in {', '.join(map(str, logs))}")

@@ -52,17 +52,7 @@ if HAS_DEPTH:
 
 
 @pytest.mark.parametrize("command", list(REPLAY_WRITES))
-def test_a_replay_command_on_a_full_disk_says_so_and_leaves_nothing(command, recorded_log, tiny, capsys,
-                                                                    request) -> None:
-    if command == "dataset":
-        # A known bug, outside the tests: once a split holds a Parquet row group (64 pairs: the
-        # 8 s log has 80), the failed write closes pyarrow's file and write_dataset's `finally`
-        # flushes the same rows into it again; ArrowInvalid ("Operation on closed file") masks
-        # the OSError, and the user gets a traceback.  strict: fixing it fails here, remove this.
-        import pyarrow
-        request.applymarker(pytest.mark.xfail(raises=pyarrow.ArrowInvalid, strict=True,
-                                              reason="replay/depth/dataset.py: the close after a failed "
-                                                     "write raises ArrowInvalid over the full disk's OSError"))
+def test_a_replay_command_on_a_full_disk_says_so_and_leaves_nothing(command, recorded_log, tiny, capsys) -> None:
     o = run_inproc(main, REPLAY_WRITES[command](str(recorded_log), str(tiny / "out")), capsys)
     assert_user_error(o)
     # the OS's words, or sqlite's ("database or disk is full") for a ROS 2 bag

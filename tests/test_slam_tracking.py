@@ -175,9 +175,10 @@ def test_two_runs_on_the_same_frames_give_identical_outputs(world):
 
 def test_reset_countdown_restarts_tracking_from_the_last_pose_when_relocalisation_fails(world):
     world.set_pose(*world.spec.start)
-    # relocalisation made impossible: no near keyframes searched, no appearance match enough
+    # relocalisation made impossible: no near keyframes searched, no appearance match enough (and no
+    # loop: across the restart one closes at once, correcting the 3° the robot turned while lost)
     cfg = apply_overrides(SlamConfig(), ["Odom/ResetCountdown=5", "RGBD/LocalRadius=0.0",
-                                         "Vis/MinInliers=10000"])
+                                         "Vis/MinInliers=10000", "RGBD/LoopClosure=false"])
     slam = Slam(cfg, SLAM_CAMERA)
     _, outs = _run(world, slam, [Action.LEFT] * 5)
     last = outs[-1]
@@ -188,6 +189,35 @@ def test_reset_countdown_restarts_tracking_from_the_last_pose_when_relocalisatio
     assert [o.tracking for o in states[:4]] == [Tracking.LOST] * 4
     assert states[4].tracking == Tracking.OK and states[4].is_keyframe
     assert np.array_equal(states[4].pose, last.pose) and states[-1].n_losses == 1
+
+
+def test_a_heading_broken_by_a_reset_is_repaired_by_a_loop_found_by_appearance(world):
+    """Blind while turning back 60°, tracking restarts at the last pose (Odom/ResetCountdown): its
+    heading is 60° off, so no keyframe near the estimate shows what the camera sees. Turning on
+    over the places seen before the loss, a loop found by appearance (RGBD/LoopByAppearance)
+    corrects the heading; without it, the error stays."""
+    world.set_pose(*world.spec.start)
+    h, w = CAMERA.height, CAMERA.width
+    frames, actions = [], [Action.LEFT] * 40 + [Action.RIGHT] * 20 + [Action.RIGHT] * 30 + [None]
+    for k, a in enumerate(actions):
+        rgb, depth = world.render()
+        frames.append((rgb, np.zeros((h, w), np.float32) if 40 <= k < 60 else depth))
+        if a is not None:
+            world.step(a)
+    start = world.spec.start
+    errors = {}
+    for appearance in (False, True):
+        # relocalisation against near keyframes off, so that tracking restarts (the 20th lost
+        # frame is not one that also tries appearance)
+        cfg = apply_overrides(SlamConfig(), ["Odom/ResetCountdown=1", "RGBD/LocalRadius=0.0",
+                                             f"RGBD/LoopByAppearance={'true' if appearance else 'false'}",
+                                             "RGBD/ProximityMinAge=5"])
+        slam = Slam(cfg, SLAM_CAMERA)
+        outs = [slam.step(rgb, depth, k * DT_NS) for k, (rgb, depth) in enumerate(frames)]
+        assert outs[60].tracking == Tracking.OK and outs[60].n_losses == 1   # restarted, not relocalised
+        errors[appearance] = (*_error(world, start, outs[-1]), outs[-1].n_loop_closures)
+    assert errors[False][1] > 45.0                          # the reset's heading, never repaired
+    assert errors[True][2] >= 1 and errors[True][1] < 3.0 and errors[True][0] < 0.1
 
 
 @pytest.mark.parametrize("prior", [True, False])

@@ -107,6 +107,11 @@ class SlamConfig:
     reloc_max_turn_rate: float = param(60.0, "a relocalisation turned from the last good pose by more than "
                                        "this rate (deg/s) times the time lost, plus 10°, is rejected",
                                        key="RGBD/RelocMaxTurnRate", range=(0.0, None))
+    reloc_appearance_turn: float = param(180.0, "a relocalisation whose heading the time lost does not bound "
+                                         "to this (deg: 10° plus RGBD/RelocMaxTurnRate times the time "
+                                         "lost) must be confirmed by appearance: ORB + PnP against the "
+                                         "keyframe within 0.3 m and 10° of the registration (180: never)",
+                                         key="RGBD/RelocAppearanceTurn", range=(0.0, 180.0))
     reloc_max_candidates: int = param(4, "keyframes tried per lost frame (nearest first, then by "
                                       "appearance)", key="RGBD/MaxLocalRetrieved", range=(1, 100))
     reloc_min_fitness: float = param(0.65, "dense registration fitness needed to accept a "
@@ -126,6 +131,9 @@ class SlamConfig:
     optimize_max_error: float = param(3.0, "reject loop closures whose graph error exceeds this many "
                                       "standard deviations", key="RGBD/OptimizeMaxError",
                                       range=(0.0, None))
+    loop_by_appearance: bool = param(False, "also look for loop closures by appearance among all older "
+                                     "keyframes (ORB matches, PnP, then dense registration), wherever the "
+                                     "estimate puts them", key="RGBD/LoopByAppearance")
     loop_closure: bool = param(True, "detect loops and optimise the pose graph",
                                key="RGBD/LoopClosure")
     detection_rate: float = param(1.0, "map update rate (Hz, simulated time)",

@@ -37,6 +37,7 @@ class Edge:
     sigma_t: float
     sigma_yaw: float
     loop: bool
+    reset: bool = False   # tracking restarted where it was lost (Odom/ResetCountdown): no measurement
 
 
 class PoseGraph:

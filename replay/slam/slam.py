@@ -86,6 +86,7 @@ class _Keyframe:
     fallback: str
     free_dir: tuple[float, float] | None = None   # motion its view cannot constrain (degenerate)
     features: feat.Features | None = field(default=None, repr=False)
+    segment: int = 0                      # tracking restarts (Odom/ResetCountdown) before it
 
 
 def _planar_delta(T: np.ndarray) -> tuple[float, float]:
@@ -160,6 +161,7 @@ class Slam:
         self.n_losses = 0
         self._relocalised_ns: int | None = None
         self.n_loop_closures = 0
+        self._segment = 0                    # tracking restarts so far
         self._next_grid_ns: int | None = None
         self._loop_checked = 0
         self._grid_poses: list[np.ndarray] = []
@@ -416,7 +418,7 @@ class Slam:
         if c.odom_degenerate_motion_prior and lam < c.odom_min_planar_constraint and u != (0.0, 0.0):
             free_dir = u
         kf = _Keyframe(len(self.keyframes), int(t_ns), cur, rgb, depth, self.scans.build(depth), self._path_m,
-                       method, fallback, free_dir)
+                       method, fallback, free_dir, segment=self._segment)
         self.keyframes.append(kf)
         self.graph.add_node(pose)
         if edge is not None:
@@ -430,7 +432,9 @@ class Slam:
     def _reset(self, t_ns: int, cur, rgb, depth) -> None:
         """Odom/ResetCountdown: restart tracking at the last good pose, weakly tied to the graph."""
         T = np.linalg.inv(self.graph.poses[self._ref]) @ self._pose
-        self._add_keyframe(t_ns, cur, rgb, depth, self._pose, Edge(self._ref, -1, T, *_RESET_SIGMA, False))
+        self._segment += 1
+        self._add_keyframe(t_ns, cur, rgb, depth, self._pose,
+                           Edge(self._ref, -1, T, *_RESET_SIGMA, False, reset=True))
         self._state = Tracking.OK
         self._lost_frames = 0
 
@@ -463,6 +467,13 @@ class Slam:
         """Register the lost frame against keyframes near the last good pose, then by appearance."""
         c = self.cfg
         last = self._pose
+        query: list[feat.Features] = []   # this frame's ORB features, extracted once when needed
+
+        def features() -> feat.Features:
+            if not query:
+                query.append(feat.extract(self._orb, rgb, depth, self.camera))
+            return query[0]
+
         tried: set[int] = set()
         near = []
         for kf in self.keyframes:
@@ -481,37 +492,47 @@ class Slam:
                 _, kid, guess = near[(start + i) % len(near)]
                 tried.add(kid)
                 reg = self._verify(cur, self.keyframes[kid], guess)
-                if reg is not None and self._relocalised(kid, reg) is not None:
+                if reg is not None and self._relocalised(kid, reg, features) is not None:
                     return reg
         if self._lost_frames % _APPEARANCE_EVERY:
             return None
-        query = feat.extract(self._orb, rgb, depth, self.camera)
-        if len(query.descriptors) < c.vis_min_inliers:
+        if len(features().descriptors) < c.vis_min_inliers:
             return None
         ranked = []
         for kf in self.keyframes:
-            n = len(feat.match(self._matcher, query, self._features(kf)))
+            n = len(feat.match(self._matcher, features(), self._features(kf)))
             if n >= c.vis_min_inliers and kf.id not in tried:
                 ranked.append((-n, kf.id))
         ranked.sort()
         for _, kid in ranked[:c.reloc_max_candidates]:
-            pnp_guess, _ = self._pnp_guess(query, self.keyframes[kid])
+            pnp_guess, _ = self._pnp_guess(features(), self.keyframes[kid])
             if pnp_guess is None:
                 continue
             reg = self._verify(cur, self.keyframes[kid], pnp_guess)
-            if reg is not None and self._relocalised(kid, reg) is not None:
+            if reg is not None and self._relocalised(kid, reg, features, pnp_guess) is not None:
                 return reg
         return None
 
-    def _relocalised(self, kid: int, reg: Registration) -> Registration | None:
+    def _relocalised(self, kid: int, reg: Registration, features: Callable[[], feat.Features],
+                     pnp: np.ndarray | None = None) -> Registration | None:
         # the robot cannot have gone far while lost: a symmetric corridor seen the other way
         # round registers well too
         pose = self.graph.poses[kid] @ reg.T
         jump, turn = _delta_between(self._pose, pose)
         lost_s = (self._t_ns - self._lost_since_ns) * 1e-9
-        if jump > 0.05 + self.cfg.reloc_max_speed * lost_s or \
-                turn > math.radians(10.0 + self.cfg.reloc_max_turn_rate * lost_s):
+        allowed_turn = 10.0 + self.cfg.reloc_max_turn_rate * lost_s
+        if jump > 0.05 + self.cfg.reloc_max_speed * lost_s or turn > math.radians(allowed_turn):
             return None
+        if self.cfg.reloc_appearance_turn < 180.0 and allowed_turn > self.cfg.reloc_appearance_turn:
+            # lost long enough to have turned any way: the geometry alone cannot tell a corridor
+            # from itself turned round, the images can (ORB + PnP must give the same pose)
+            if pnp is None:
+                pnp, _ = self._pnp_guess(features(), self.keyframes[kid])
+            if pnp is None:
+                return None
+            dt, dr = _delta_between(pnp, reg.T)
+            if dt > 0.3 or dr > math.radians(10.0):
+                return None
         self._ref = kid
         self._T_ref_cur = reg.T
         self._pose = self.graph.poses[kid] @ reg.T
@@ -520,46 +541,82 @@ class Slam:
 
     # -- loop closure ------------------------------------------------------------------------------
     def _detect_loop(self) -> None:
-        """Register the new keyframe against older keyframes near it; accept a consistent loop."""
+        """Find a loop for the new keyframe: among older keyframes near it (RGBD/ProximityBySpace),
+        then by appearance among all of them (RGBD/LoopByAppearance); accept a consistent one."""
         c = self.cfg
-        if not (c.loop_closure and c.proximity_by_space):
+        if not c.loop_closure:
             return
         new = self.keyframes[-1]
         P = self.graph.poses
-        best = None
-        for kf in self.keyframes[: max(0, new.id - c.proximity_min_age + 1)]:
-            dt, dr = _delta_between(P[kf.id], P[new.id])
-            if dt <= c.proximity_max_distance and dr <= math.radians(c.proximity_angle):
-                score = dt + 0.5 * dr
-                if best is None or score < best[0]:
-                    best = (score, kf.id)
-        if best is None:
+        # old enough not to be the chain's own neighbours; across a restart every keyframe
+        # qualifies, the latest before the loss first of all (the place the robot lost track)
+        old = [kf for kf in self.keyframes[:new.id]
+               if kf.id <= new.id - c.proximity_min_age or kf.segment < new.segment]
+        if c.proximity_by_space:
+            best = None
+            for kf in old:
+                dt, dr = _delta_between(P[kf.id], P[new.id])
+                if dt <= c.proximity_max_distance and dr <= math.radians(c.proximity_angle):
+                    score = dt + 0.5 * dr
+                    if best is None or score < best[0]:
+                        best = (score, kf.id)
+            if best is not None:
+                kid = best[1]
+                guess = np.linalg.inv(P[kid]) @ P[new.id]
+                reg = self._verify(new.rgbd, self.keyframes[kid], guess)
+                if reg is not None:
+                    # the estimate drifted this little since the candidate: a loop within that budget
+                    travelled = new.path_m - self.keyframes[kid].path_m
+                    ct, cr = _delta_between(guess, reg.T)
+                    if ct <= 0.05 + c.loop_max_correction * travelled and \
+                            cr <= math.radians(5.0) + 0.02 * travelled and self._close_loop(new, kid, reg):
+                        return
+        if not c.loop_by_appearance or not old:
             return
-        _, kid = best
-        guess = np.linalg.inv(P[kid]) @ P[new.id]
-        reg = self._verify(new.rgbd, self.keyframes[kid], guess)
-        if reg is None:
+        # by appearance: wherever the estimate says the keyframes are, which is what repairs a
+        # map whose heading broke (a wrong relocalisation, a reset, a turn odometry missed)
+        query = self._features(new)
+        if len(query.descriptors) < c.vis_min_inliers:
             return
-        travelled = new.path_m - self.keyframes[kid].path_m
-        ct, cr = _delta_between(guess, reg.T)
-        if ct > 0.05 + c.loop_max_correction * travelled or cr > math.radians(5.0) + 0.02 * travelled:
-            return
+        ranked = []
+        for kf in old:   # the proximity candidate too: from its PnP pose, without the drift budget
+            n = len(feat.match(self._matcher, query, self._features(kf)))
+            if n >= c.vis_min_inliers:
+                ranked.append((-n, kf.id))
+        ranked.sort()
+        for _, kid in ranked[:c.reloc_max_candidates]:
+            pnp, _ = self._pnp_guess(query, self.keyframes[kid])
+            if pnp is None:
+                continue
+            reg = self._verify(new.rgbd, self.keyframes[kid], pnp)
+            if reg is None:
+                continue
+            dt, dr = _delta_between(pnp, reg.T)   # the images and the geometry must agree
+            if dt <= 0.3 and dr <= math.radians(10.0) and self._close_loop(new, kid, reg):
+                return
+
+    def _close_loop(self, new: _Keyframe, kid: int, reg: Registration) -> bool:
+        """Add the loop ``kid`` → ``new`` if the reverse registration confirms it and the optimised
+        graph holds every measured edge within RGBD/OptimizeMaxError; True when added."""
+        c = self.cfg
         # registered the other way round, a true loop gives the inverse transform
         back = self._verify(self.keyframes[kid].rgbd, new, np.linalg.inv(reg.T))
         if back is None:
-            return
+            return False
         dt, dr = _planar_delta(reg.T @ back.T)
         if dt > 0.02 or dr > math.radians(0.5):
-            return
+            return False
         edge = Edge(kid, new.id, reg.T, *_LOOP_SIGMA, True)
         self.graph.add_edge(edge)
         poses = self.graph.optimise()
-        worst = max(self.graph.edge_error(e, poses) for e in self.graph.edges)
+        # a reset edge measures nothing (tracking restarted where it was lost): it may bend freely
+        worst = max((self.graph.edge_error(e, poses) for e in self.graph.edges if not e.reset), default=0.0)
         if c.optimize_max_error > 0 and worst > c.optimize_max_error:
             self.graph.edges.pop()
-            return
+            return False
         self._apply(poses)
         self.n_loop_closures += 1
+        return True
 
     def _apply(self, poses: list[np.ndarray]) -> None:
         """Move keyframes to optimised poses; the grid follows at the next map update."""

@@ -13,7 +13,9 @@ import numpy as np
 from scipy import ndimage
 
 from recorder.sim.scene import SceneError, SceneSpec
+from recorder.config import RobotConfig
 from replay.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+from replay.recorded import CameraConfig
 
 
 def rasterize_obstacles(spec: SceneSpec, resolution: float, max_height: float, margin: float = 0.5):
@@ -42,8 +44,9 @@ def rasterize_obstacles(spec: SceneSpec, resolution: float, max_height: float, m
     return occ, inside, (ox, oy)
 
 
-def ground_truth_map(spec: SceneSpec, resolution: float = 0.05, robot_radius: float = 0.2,
-                     max_height: float = 1.3, camera_height: float = 1.25) -> OccupancyGrid:
+def ground_truth_map(spec: SceneSpec, resolution: float = 0.05, robot_radius: float = RobotConfig.radius,
+                     max_height: float = RobotConfig.body_height,
+                     camera_height: float = CameraConfig.mount_height) -> OccupancyGrid:
     """The scene's ground-truth occupancy grid in the scene frame.
 
     Raises:

@@ -20,7 +20,11 @@ from recorder.sim._pybullet import pb
 from recorder.agent.actions import Action
 from recorder.sim.scene import Box, SceneSpec
 from recorder.sim.textures import make_texture
+from recorder.config import RobotConfig, SimConfig
 from replay.camera import PinholeCamera
+from replay.recorded import CameraConfig
+
+_CAM, _ROBOT, _SIM = CameraConfig(), RobotConfig(), SimConfig()
 
 # vertices per visual mesh (pybullet caps the size of one createVisualShape call)
 _MAX_VERTS = 4000
@@ -81,10 +85,12 @@ class World:
         seed: seeds the depth noise.
     """
 
-    def __init__(self, spec: SceneSpec, camera: PinholeCamera, *, mount_height: float = 1.25,
-                 near: float = 0.05, far: float = 10.0, radius: float = 0.2, body_height: float = 1.3,
-                 forward_speed: float = 0.25, turn_speed: float = math.radians(30.0),
-                 control_rate: float = 10.0, substeps: int = 4, depth_noise_std: float = 0.0,
+    # the defaults are the configuration's (camera, robot and sim sections), never copies
+    def __init__(self, spec: SceneSpec, camera: PinholeCamera, *, mount_height: float = _CAM.mount_height,
+                 near: float = _CAM.near, far: float = _CAM.far, radius: float = _ROBOT.radius,
+                 body_height: float = _ROBOT.body_height, forward_speed: float = _ROBOT.forward_speed,
+                 turn_speed: float = math.radians(_ROBOT.turn_speed_deg), control_rate: float = _SIM.control_rate,
+                 substeps: int = _SIM.physics_substeps, depth_noise_std: float = _CAM.depth_noise_std,
                  seed: int = 0):
         self.spec = spec
         # TinyRenderer puts the optical axis on column W/2, half a pixel right of the

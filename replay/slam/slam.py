@@ -122,7 +122,7 @@ class Slam:
         SlamError: a camera of impossible size.
     """
 
-    def __init__(self, config: SlamConfig, camera: PinholeCamera, mount_height: float = 1.25,
+    def __init__(self, config: SlamConfig, camera: PinholeCamera, mount_height: float | None = None,
                  depth_source: Callable[[np.ndarray], np.ndarray] | None = None):
         if camera.width < 16 or camera.height < 16:
             raise SlamError(f"camera {camera.width}x{camera.height} is too small for SLAM")
@@ -135,6 +135,9 @@ class Slam:
         pin_threads()
         self.cfg = config
         self.camera = camera
+        if mount_height is None:   # the camera section's default (imported here: replay.recorded imports SLAM)
+            from replay.recorded import CameraConfig
+            mount_height = CameraConfig.mount_height
         self.mount_height = float(mount_height)
         self.depth_source = depth_source
         c = config

@@ -229,13 +229,26 @@ def test_ctrl_c_on_a_sweep_stops_it_without_retrying(tmp_path):
                              "--variants", "orient", "--duration", "60", "-o", str(out), "-q"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t0 = time.monotonic()
-    while not any(p.name.endswith(".partial") for p in out.glob(".*")) and time.monotonic() - t0 < 60:
+    # a session is recording: its unfinished log is there and growing (the sweep is mid-job)
+    def recording() -> bool:
+        for p in out.glob(".*"):
+            try:
+                if p.name.endswith(".partial") and p.stat().st_size > 0:
+                    return True
+            except FileNotFoundError:   # renamed as we looked: the session just finished
+                pass
+        return False
+
+    seen = False
+    while not seen and proc.poll() is None and time.monotonic() - t0 < 120:
+        seen = recording()
         time.sleep(0.1)
+    assert seen and proc.poll() is None, f"no session seen recording before the sweep ended: {proc.poll()}"
     time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
     t_sig = time.monotonic()
     stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130, stderr
+    assert proc.returncode == 130, f"exit {proc.returncode}; stdout: {stdout!r}; stderr: {stderr!r}"
     # stopped at once: a retry would have recorded the 60 s session again
     assert time.monotonic() - t_sig < 15
     assert "not run (interrupted" in stdout and "failed" not in stderr

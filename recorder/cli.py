@@ -164,6 +164,8 @@ def _cmd_config_show(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
+    import signal
+
     from recorder.config import make_config
     from recorder.sim.suites import load_suite, resolve_scene
     from recorder.sweep import make_jobs, run_sweep
@@ -196,8 +198,16 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise VslamError(f"output {out} exists and is not a folder")
-    res = run_sweep(jobs, out, workers=args.jobs, backend=args.backend, address=args.address,
-                    retries=args.retries, progress=not args.quiet, suite=args.suite)
+    # Ctrl-C (SIGINT) stops the sweep even where it was started with SIGINT ignored, as a
+    # script's background job or nohup starts it: Python then leaves it ignored, and a sweep
+    # that cannot be stopped but by SIGKILL loses its running sessions
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        res = run_sweep(jobs, out, workers=args.jobs, backend=args.backend, address=args.address,
+                        retries=args.retries, progress=not args.quiet, suite=args.suite)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
     for r in res.results:
         if r.status == "failed":
             print(f"failed: {r.name} after {r.attempts} attempt(s): {r.error}", file=sys.stderr)

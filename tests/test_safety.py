@@ -223,11 +223,15 @@ def test_slam_on_two_logs_of_one_name_writes_both(recorded_log, tmp_path):
     assert sorted(str(p.relative_to(out)) for p in out.rglob("*.mcap")) == ["c1/s.slam.mcap", "c3/s.slam.mcap"]
 
 
-def test_ctrl_c_on_a_sweep_stops_it_without_retrying(tmp_path):
+@pytest.mark.parametrize("inherited", ["default", "ignored"])
+def test_ctrl_c_on_a_sweep_stops_it_without_retrying(tmp_path, inherited):
+    # "ignored": started as a script's background job or nohup starts it, with SIGINT ignored
+    # (Python then leaves it ignored); the sweep still stops on it
     out = tmp_path / "sw"
+    ignore = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if inherited == "ignored" else None
     proc = subprocess.Popen([sys.executable, "-m", "recorder.cli", "sweep", "--scenes", "bench31/03,bench31/04",
                              "--variants", "orient", "--duration", "60", "-o", str(out), "-q"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=ignore)
     t0 = time.monotonic()
     # a session is recording: its unfinished log is there and growing (the sweep is mid-job)
     def recording() -> bool:

@@ -2,22 +2,15 @@
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from checkers import checker
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _mypy() -> str:
-    exe = Path(sys.executable).with_name("mypy")
-    found = str(exe) if exe.exists() else shutil.which("mypy")
-    if found is None:  # the test extra installs it: a missing checker is a broken set-up, not a pass
-        pytest.fail("mypy (the test extra) is not installed: run `make setup`")
-    return found
 
 
 def _cache_dir(request: pytest.FixtureRequest, tmp_path: Path) -> Path:
@@ -30,7 +23,7 @@ def _cache_dir(request: pytest.FixtureRequest, tmp_path: Path) -> Path:
 
 def test_mypy_finds_nothing_in_the_code(request: pytest.FixtureRequest, tmp_path: Path):
     # against this interpreter's packages and stubs, whichever mypy runs (one found on PATH too)
-    r = subprocess.run([_mypy(), "--python-executable", sys.executable,
+    r = subprocess.run([checker("mypy"), "--python-executable", sys.executable,
                         "--cache-dir", str(_cache_dir(request, tmp_path)), "replay", "recorder"],
                        cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr

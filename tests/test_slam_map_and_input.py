@@ -200,12 +200,17 @@ def test_config_uses_rtabmap_names_and_rejects_unknown_keys():
         assert k in keys
 
 
-def test_docs_table_lists_every_slam_parameter():
+def test_docs_table_lists_every_slam_parameter_as_the_code_declares_it():
+    """docs/slam.md's parameter table holds each key's row as the declaration renders it (type,
+    range, default, meaning): a description or default changed in the code and not in the page
+    fails here (the page once said RGBD/RelocMaxSpeed adds 0.2 m where the code adds 5 cm)."""
     from pathlib import Path
 
     text = (Path(__file__).resolve().parents[1] / "docs" / "slam.md").read_text()
-    for key, _, _, _ in describe(SlamConfig):
+    for key, tp, default, doc in describe(SlamConfig):
         assert f"| `{key}` |" in text, f"docs/slam.md lacks {key}"
+        row = f"| `{key}` | {tp} | `{default}` | {doc} |"
+        assert row in text, f"docs/slam.md's row of {key} differs from its declaration: {row}"
 
 
 def test_empty_odometry_iterations_are_refused_by_name():

@@ -102,7 +102,7 @@ class SlamConfig:
     reloc_radius: float = param(2.0, "relocalise densely against keyframes within this distance of the "
                                 "last good pose (m)", key="RGBD/LocalRadius", range=(0.0, None))
     reloc_max_speed: float = param(0.5, "a relocalisation farther from the last good pose than this speed "
-                                   "(m/s) times the time lost, plus 0.2 m, is rejected",
+                                   "(m/s) times the time lost, plus 5 cm, is rejected",
                                    key="RGBD/RelocMaxSpeed", range=(0.0, None))
     reloc_max_turn_rate: float = param(60.0, "a relocalisation turned from the last good pose by more than "
                                        "this rate (deg/s) times the time lost, plus 10°, is rejected",

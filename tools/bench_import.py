@@ -5,10 +5,13 @@ colour, 16UC1 depth, camera info and a motion-capture pose, 30 Hz, 640×480, ren
 frames), then, alternating in one run, times:
 - read: rosbags' AnyReader reading and deserialising every message import uses;
 - import: the whole import (topics found, pairing, decoding, writing the log), with each
-  chunk compression (zstd, the default, then lz4 and none).
+  chunk compression (zstd, the default, then lz4 and none);
+- copy: ``shutil.copyfile`` of the bag, the floor of anything that writes the bag's bytes
+  out again (an import writes every image it reads).
 
 Prints ``import_fps`` (frames per second of the import), ``import_over_read`` (the
-median import time over the median read time; goal <= 1.5) and the import's peak RSS
+median import time over the median read time; goal <= 1.5), ``copy_over_read`` (the copy's
+over the read: the least any importer that writes its frames can reach) and the import's peak RSS
 in a child process for a short and a 10× longer bag (``import_rss_mb_short`` /
 ``_long``: streaming keeps them level).
 
@@ -18,6 +21,7 @@ in a child process for a short and a 10× longer bag (``import_rss_mb_short`` /
 from __future__ import annotations
 
 import argparse
+import shutil
 import statistics
 import sys
 import tempfile
@@ -78,6 +82,13 @@ def time_import(bag: Path, out: Path, compression: str = "zstd") -> float:
     return sw.seconds
 
 
+def time_copy(bag: Path, out: Path) -> float:
+    """A plain copy of the bag's bytes to a new file (written out, as an import's log is)."""
+    with Stopwatch() as sw:
+        shutil.copyfile(bag, out)
+    return sw.seconds
+
+
 def child_rss(bag: Path, out: Path) -> float:
     """Peak RSS (MB) of ``vslam-replay import`` in a fresh process."""
     return run_measured(python_module("replay.cli", "import", str(bag), "-o", str(out), "-q", "--force"))[1]
@@ -97,17 +108,22 @@ def main() -> int:
         size_gb = bag.stat().st_size / 1e9
         print(f"bag: {n} frames, 640x480 bgr8 + 16UC1 at 30 Hz, {size_gb:.2f} GB (ROS 1)")
         time_read(bag)  # page cache warm for both
-        reads, imports = [], {c: [] for c in COMPRESSIONS}
+        reads, copies, imports = [], [], {c: [] for c in COMPRESSIONS}
         for _ in range(args.repeats):
             reads.append(time_read(bag))
+            copies.append(time_copy(bag, tmp / "copy.bag"))
+            (tmp / "copy.bag").unlink()
             for c in COMPRESSIONS:
                 imports[c].append(time_import(bag, tmp / "out.mcap", c))
                 (tmp / "out.mcap").unlink()
         tr = statistics.median(reads)
         tis = {c: statistics.median(v) for c, v in imports.items()}
         ti = tis["zstd"]
+        tc = statistics.median(copies)
         print(f"read+deserialise (rosbags): {tr:.2f} s median of {args.repeats} "
               f"({', '.join(f'{x:.2f}' for x in reads)})")
+        print(f"copy of the bag (the floor of writing its bytes): {tc:.2f} s median "
+              f"({', '.join(f'{x:.2f}' for x in copies)}); copy/read {tc / tr:.2f}")
         for c, v in imports.items():
             print(f"import --compression {c}: {tis[c]:.2f} s median ({', '.join(f'{x:.2f}' for x in v)}); "
                   f"{n / tis[c]:.1f} frames/s; import/read {tis[c] / tr:.2f}"
@@ -126,6 +142,7 @@ def main() -> int:
     if args.json:
         print_json({"import_fps": round(n / ti, 2), "import_over_read": round(ti / tr, 3),
                     "read_s": round(tr, 3), "import_s": round(ti, 3), "frames": n,
+                    "copy_s": round(tc, 3), "copy_over_read": round(tc / tr, 3),
                     "import_over_read_lz4": round(tis["lz4"] / tr, 3),
                     "import_over_read_none": round(tis["none"] / tr, 3),
                     "import_rss_mb_short": round(rss[0], 1), "import_rss_mb_long": round(rss[1], 1),

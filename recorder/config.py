@@ -59,7 +59,8 @@ def variant_explore(variant: str) -> ExploreConfig:
     base:   explore_lite as released (gain_scale 1.0, min_frontier_size 0.75 m);
     bump:   + bump detector;
     expand: + max-pool to 0.1 m and obstacle growth;
-    orient: + path-length cost and orientation term (gain 0.1, min size 1.0 m; docs/agent.md).
+    orient: + path-length cost and orientation term (gain 0.1; frontiers of 1.0 m first, then
+            down to 0.75 m; docs/agent.md).
 
     Raises:
         ConfigError: unknown variant.
@@ -74,7 +75,7 @@ def variant_explore(variant: str) -> ExploreConfig:
         cfg.use_path_cost = True
         cfg.orientation_scale = 10.0
         cfg.gain_scale = 0.1
-        cfg.min_frontier_size = 1.0
+        cfg.preferred_frontier_size = 1.0
     return cfg
 
 

@@ -320,3 +320,44 @@ def test_explorer_is_deterministic():
         g = corridor_map()
         return [ex.step(g, (1.0, 0.6, 0.3), k % 40 != 39, round(k * DT, 6)) for k in range(60)]
     assert run() == run()
+
+
+def two_openings_room(east_open: bool = True) -> OccupancyGrid:
+    """A 4 m × 2 m room: a 0.8 m doorway in the north wall near x = 1 m and, when ``east_open``,
+    a 1.5 m opening in the east wall; unknown beyond both."""
+    d = np.full((50, 90), UNKNOWN, np.int8)
+    d[0:42, 0:82] = FREE
+    d[0:2, 0:82] = OCCUPIED                 # south wall
+    d[40:42, 0:82] = OCCUPIED               # north wall, y 2.0-2.1
+    d[:42, 0:2] = OCCUPIED
+    d[:42, 80:82] = OCCUPIED                # east wall, x 4.0-4.1
+    d[40:42, 12:28] = FREE                  # the doorway, x 0.6-1.4 (0.8 m)
+    if east_open:
+        d[5:35, 80:82] = FREE               # the opening, y 0.25-1.75 (1.5 m)
+    return OccupancyGrid(d, 0.05, (0.0, 0.0))
+
+
+def test_orient_goes_for_the_long_frontiers_first_and_the_short_ones_after_instead_of_stopping():
+    """orient's frontiers of 1 m and more are its goals while any is left: the long opening far
+    off before the doorway next to the robot (the short gaps round furniture cost the large flats
+    a third of their coverage).  Once no long one is left, a doorway under 1 m is still explored,
+    not taken as the end (a room of bench31/14 was given up behind a 0.95 m frontier)."""
+    pose = (1.0, 1.5, math.pi / 2)                           # facing the doorway
+    ex = Explorer(variant_explore("orient"), PlannerConfig(), FollowerConfig(look_around=False), TURN)
+    ex.step(two_openings_room(), pose, True, 0.0)
+    assert ex.goal is not None and ex.goal[0] > 3.9          # the east opening
+    ex = Explorer(variant_explore("orient"), PlannerConfig(), FollowerConfig(look_around=False), TURN)
+    ex.step(two_openings_room(east_open=False), pose, True, 0.0)
+    assert not ex.finished and ex.goal is not None and ex.goal[1] > 1.9   # the doorway
+    # without the preference the nearer doorway wins at once; with 1 m as the minimum the room
+    # behind the doorway is given up
+    plain = variant_explore("orient")
+    plain.preferred_frontier_size = 0.0
+    ex = Explorer(plain, PlannerConfig(), FollowerConfig(look_around=False), TURN)
+    ex.step(two_openings_room(), pose, True, 0.0)
+    assert ex.goal is not None and ex.goal[1] > 1.9
+    strict = variant_explore("orient")
+    strict.min_frontier_size, strict.preferred_frontier_size = 1.0, 0.0
+    ex = Explorer(strict, PlannerConfig(), FollowerConfig(look_around=False), TURN)
+    ex.step(two_openings_room(east_open=False), pose, True, 0.0)
+    assert ex.finished and ex.end_reason == "fragmented"

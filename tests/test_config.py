@@ -25,7 +25,8 @@ def test_variants_are_cumulative_in_the_papers_order():
     assert expand.bump and expand.expand and not expand.use_path_cost
     assert orient.bump and orient.expand and orient.use_path_cost
     assert base.gain_scale == 1.0 and orient.gain_scale == 0.1
-    assert base.min_frontier_size == 0.75 and orient.min_frontier_size == 1.0
+    assert base.min_frontier_size == 0.75 and orient.min_frontier_size == 0.75
+    assert base.preferred_frontier_size == 0.0 and orient.preferred_frontier_size == 1.0
     assert orient.orientation_scale == 10.0
 
 

@@ -18,6 +18,9 @@ class ExploreConfig:
                                      range=(0.0, None))
     min_frontier_size: float = param(0.75, "frontiers shorter than this (m) are ignored",
                                      range=(0.0, None))
+    preferred_frontier_size: float = param(0.0, "frontiers at least this long (m) are the goals while "
+                                           "any is left; shorter ones, down to min_frontier_size, "
+                                           "only after (0: no preference)", range=(0.0, None))
     planner_frequency: float = param(1.0, "frontier re-evaluation rate (Hz)", range=(0.01, 100.0))
     stall_timeout: float = param(2.0, "after the recovery turn, frontiers still unreachable this long (s) "
                                  "are blacklisted", range=(0.0, None))

@@ -212,6 +212,13 @@ class Explorer:
         cells = find_frontiers(self.frontier_map, pose[:2], 0.0)
         sized = [f for f in cells if f.size >= self.cfg.min_frontier_size - 1e-9]
         found = [f for f in sized if not self._blacklisted(f.centroid)]
+        if self.cfg.preferred_frontier_size > self.cfg.min_frontier_size:
+            # the long frontiers first: chasing every short gap round furniture while a corridor
+            # stands open cost the large flats a third of their coverage (docs/agent.md); the short
+            # ones are explored once no long one is left, so a room behind a door seen at an
+            # angle is not given up (bench31/14 ended at 88 % with a 0.95 m frontier left)
+            long = [f for f in found if f.size >= self.cfg.preferred_frontier_size - 1e-9]
+            found = long or found
         if not found:
             self._finish("explored" if not cells else "fragmented" if not sized else
                          ("walled_off" if self.blacklist_why and self.blacklist_why[-1] == "walled_off"

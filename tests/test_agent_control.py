@@ -339,8 +339,8 @@ def two_openings_room(east_open: bool = True) -> OccupancyGrid:
 
 def test_orient_goes_for_the_long_frontiers_first_and_the_short_ones_after_instead_of_stopping():
     """orient's frontiers of 1 m and more are its goals while any is left: the long opening far
-    off before the doorway next to the robot (the short gaps round furniture cost the large flats
-    a third of their coverage).  Once no long one is left, a doorway under 1 m is still explored,
+    off before the doorway next to the robot (the short gaps round furniture cost bench31/25-31
+    12 points of coverage).  Once no long one is left, a doorway under 1 m is still explored,
     not taken as the end (a room of bench31/14 was given up behind a 0.95 m frontier)."""
     pose = (1.0, 1.5, math.pi / 2)                           # facing the doorway
     ex = Explorer(variant_explore("orient"), PlannerConfig(), FollowerConfig(look_around=False), TURN)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import subprocess
 from pathlib import Path
 
-
 from checkers import checker
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -214,7 +214,7 @@ class Explorer:
         found = [f for f in sized if not self._blacklisted(f.centroid)]
         if self.cfg.preferred_frontier_size > self.cfg.min_frontier_size:
             # the long frontiers first: chasing every short gap round furniture while a corridor
-            # stands open cost the large flats a third of their coverage (docs/agent.md); the short
+            # stands open cost bench31/25-31 12 points of coverage (docs/agent.md); the short
             # ones are explored once no long one is left, so a room behind a door seen at an
             # angle is not given up (bench31/14 ended at 88 % with a 0.95 m frontier left)
             long = [f for f in found if f.size >= self.cfg.preferred_frontier_size - 1e-9]

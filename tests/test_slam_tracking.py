@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -316,3 +317,34 @@ def test_a_registration_does_not_depend_on_where_its_images_lie_in_memory(record
         reg = odo.register(src, dst, np.eye(4))
         results.add((reg.T.tobytes(), reg.fitness, reg.inlier_rmse, reg.solved))
     assert len(results) == 1
+
+
+def test_a_wrong_loop_by_appearance_is_not_closed_until_successive_views_agree(monkeypatch):
+    """bench31/08's scripted loop (tools/bench_slam.py): 38 s in, a view of the loop's far side
+    matches a look-around keyframe near the start so well that PnP, the dense registration both
+    ways and the graph check all pass, and closing it alone pulls the estimate 0.6 m off.  No
+    later view confirms that correction; the true loops a few seconds on agree with each other,
+    and closing those keeps the estimate within centimetres."""
+    import importlib
+
+    from recorder.sim import ground_truth_map
+    from recorder.sim.suites import load_scene
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "tools"))
+    bench = importlib.import_module("bench_slam")
+    spec = load_scene("bench31/08")
+    poses = bench.loop_trajectory(spec, ground_truth_map(spec))[:470]
+    frames = bench.render_sequence(spec, CAMERA, poses)
+    T0 = np.linalg.inv(se2_to_matrix(*spec.start))
+    worst, loops = {}, {}
+    for k in (1, 2):
+        cfg = apply_overrides(SlamConfig(), ["RGBD/LoopByAppearance=true", f"RGBD/LoopConsistency={k}"])
+        slam = Slam(cfg, SLAM_CAMERA)
+        errs = []
+        for i, (rgb, depth) in enumerate(frames):
+            out = slam.step(rgb, depth, i * DT_NS)
+            x, y, _ = matrix_to_se2(T0 @ se2_to_matrix(*poses[i]))
+            errs.append(math.hypot(x - out.pose2d[0], y - out.pose2d[1]))
+        worst[k], loops[k] = max(errs), out.n_loop_closures
+    assert worst[1] > 0.3                     # the wrong loop, closed at once
+    assert worst[2] < 0.05 and loops[2] >= 3  # not closed; the true ones are

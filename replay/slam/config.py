@@ -134,6 +134,17 @@ class SlamConfig:
     loop_by_appearance: bool = param(False, "also look for loop closures by appearance among all older "
                                      "keyframes (ORB matches, PnP, then dense registration), wherever the "
                                      "estimate puts them", key="RGBD/LoopByAppearance")
+    loop_consistency: int = param(2, "an appearance loop is closed only when this many successive loop "
+                                  "detections (at most one detection apart) each find one whose map "
+                                  "correction agrees with the others within RGBD/LoopConsistencyTranslation "
+                                  "and RGBD/LoopConsistencyRotation; all of them are then closed together "
+                                  "(1: each at once)", key="RGBD/LoopConsistency", range=(1, 10))
+    loop_consistency_translation: float = param(0.3, "agreement of two appearance loops' map corrections, "
+                                                "compared at the newer keyframe (m)",
+                                                key="RGBD/LoopConsistencyTranslation", range=(0.0, None))
+    loop_consistency_rotation: float = param(5.0, "agreement of two appearance loops' map corrections in "
+                                             "heading (deg)", key="RGBD/LoopConsistencyRotation",
+                                             range=(0.0, 180.0))
     loop_closure: bool = param(True, "detect loops and optimise the pose graph",
                                key="RGBD/LoopClosure")
     detection_rate: float = param(1.0, "map update rate (Hz, simulated time)",

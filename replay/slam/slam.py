@@ -89,6 +89,18 @@ class _Keyframe:
     segment: int = 0                      # tracking restarts (Odom/ResetCountdown) before it
 
 
+@dataclass(eq=False)
+class _LoopHypothesis:
+    """A verified appearance loop not yet closed (RGBD/LoopConsistency): keyframe ``new`` seen
+    again in keyframe ``old``, which moves the map near ``new`` by ``correction``."""
+
+    round: int                            # the loop detection that found it
+    new: int
+    old: int
+    reg: Registration
+    correction: np.ndarray                # map-frame transform: loop pose of ``new`` @ inv(estimate)
+
+
 def _planar_delta(T: np.ndarray) -> tuple[float, float]:
     """(translation m, |rotation| rad) of a planar transform."""
     x, y, yaw = matrix_to_se2(T)
@@ -167,6 +179,8 @@ class Slam:
         self._segment = 0                    # tracking restarts so far
         self._next_grid_ns: int | None = None
         self._loop_checked = 0
+        self._loop_round = 0                 # loop detections so far
+        self._loop_hypotheses: list[_LoopHypothesis] = []
         self._grid_poses: list[np.ndarray] = []
         self._period_ns = int(round(1e9 / c.detection_rate))
         # the per-frame degeneracy check samples about 40 x 30 normals whatever the image size
@@ -549,6 +563,7 @@ class Slam:
         c = self.cfg
         if not c.loop_closure:
             return
+        self._loop_round += 1
         new = self.keyframes[-1]
         P = self.graph.poses
         # old enough not to be the chain's own neighbours; across a restart every keyframe
@@ -595,30 +610,63 @@ class Slam:
             if reg is None:
                 continue
             dt, dr = _delta_between(pnp, reg.T)   # the images and the geometry must agree
-            if dt <= 0.3 and dr <= math.radians(10.0) and self._close_loop(new, kid, reg):
+            if dt <= 0.3 and dr <= math.radians(10.0) and self._confirmed(new, kid, reg) and \
+                    self._consistent(new, kid, reg):
                 return
 
-    def _close_loop(self, new: _Keyframe, kid: int, reg: Registration) -> bool:
-        """Add the loop ``kid`` → ``new`` if the reverse registration confirms it and the optimised
-        graph holds every measured edge within RGBD/OptimizeMaxError; True when added."""
+    def _consistent(self, new: _Keyframe, kid: int, reg: Registration) -> bool:
+        """RGBD/LoopConsistency: close the appearance loop ``kid`` → ``new`` with the recent ones
+        whose map corrections agree with it, once there are enough of them; else keep it pending.
+        A similar-looking place elsewhere matches one view; the place itself goes on matching,
+        each view moving the map the same way.  True when closed."""
         c = self.cfg
-        # registered the other way round, a true loop gives the inverse transform
+        P = self.graph.poses
+        hyp = _LoopHypothesis(self._loop_round, new.id, kid, reg,
+                              P[kid] @ reg.T @ np.linalg.inv(P[new.id]))
+        recent = [h for h in self._loop_hypotheses if self._loop_round - h.round <= c.loop_consistency]
+        agree = []
+        for h in recent:
+            if h.round == hyp.round:          # another candidate for the same view confirms nothing
+                continue
+            dt, dr = _delta_between(h.correction @ P[new.id], hyp.correction @ P[new.id])
+            if dt <= c.loop_consistency_translation and dr <= math.radians(c.loop_consistency_rotation):
+                agree.append(h)
+        if len({h.round for h in agree}) + 1 < c.loop_consistency:
+            self._loop_hypotheses = recent + [hyp]
+            return False
+        if self._add_loops([(h.old, h.new, h.reg) for h in agree] + [(kid, new.id, reg)]):
+            self._loop_hypotheses = []
+            return True
+        self._loop_hypotheses = [h for h in recent if h not in agree]
+        return False
+
+    def _confirmed(self, new: _Keyframe, kid: int, reg: Registration) -> bool:
+        """The reverse registration (``kid``'s view against ``new``'s) gives the inverse transform."""
         back = self._verify(self.keyframes[kid].rgbd, new, np.linalg.inv(reg.T))
         if back is None:
             return False
         dt, dr = _planar_delta(reg.T @ back.T)
-        if dt > 0.02 or dr > math.radians(0.5):
-            return False
-        edge = Edge(kid, new.id, reg.T, *_LOOP_SIGMA, True)
-        self.graph.add_edge(edge)
+        return dt <= 0.02 and dr <= math.radians(0.5)
+
+    def _close_loop(self, new: _Keyframe, kid: int, reg: Registration) -> bool:
+        """Add the loop ``kid`` → ``new`` if the reverse registration confirms it and the optimised
+        graph holds every measured edge within RGBD/OptimizeMaxError; True when added."""
+        return self._confirmed(new, kid, reg) and self._add_loops([(kid, new.id, reg)])
+
+    def _add_loops(self, loops: list[tuple[int, int, Registration]]) -> bool:
+        """Add loop edges (old, new, registration) and optimise, unless the optimised graph holds
+        some measured edge beyond RGBD/OptimizeMaxError (then none is added); True when added."""
+        c = self.cfg
+        for old, new, reg in loops:
+            self.graph.add_edge(Edge(old, new, reg.T, *_LOOP_SIGMA, True))
         poses = self.graph.optimise()
         # a reset edge measures nothing (tracking restarted where it was lost): it may bend freely
         worst = max((self.graph.edge_error(e, poses) for e in self.graph.edges if not e.reset), default=0.0)
         if c.optimize_max_error > 0 and worst > c.optimize_max_error:
-            self.graph.edges.pop()
+            del self.graph.edges[-len(loops):]
             return False
         self._apply(poses)
-        self.n_loop_closures += 1
+        self.n_loop_closures += len(loops)
         return True
 
     def _apply(self, poses: list[np.ndarray]) -> None:

@@ -99,6 +99,10 @@ class SlamConfig:
                                  key="Vis/MinInliers", range=(3, 10000))
     vis_pnp_reprojection_error: float = param(3.0, "PnP RANSAC reprojection threshold (px)",
                                               key="Vis/PnPReprojError", range=(0.1, 100.0))
+    index_shortlist: int = param(8, "loop and relocalisation candidates by appearance: the keyframes "
+                                 "the place index of ORB descriptor chunks votes most for "
+                                 "(replay/slam/places.py), this many, are matched in full (0: every "
+                                 "keyframe is matched)", key="Kp/IndexShortlist", range=(0, None))
     reloc_radius: float = param(2.0, "relocalise densely against keyframes within this distance of the "
                                 "last good pose (m)", key="RGBD/LocalRadius", range=(0.0, None))
     reloc_max_speed: float = param(0.5, "a relocalisation farther from the last good pose than this speed "

@@ -25,6 +25,7 @@ from replay.slam.errors import SlamError
 from replay.slam.frames import validate_frame
 from replay.slam.graph import Edge, PoseGraph
 from replay.slam.mapping import GlobalGrid, Scan, ScanBuilder
+from replay.slam.places import PlaceIndex
 from replay.slam.odometry import Odometry, Registration, make_rgbd, pin_threads, weakest_direction
 
 if TYPE_CHECKING:
@@ -181,6 +182,7 @@ class Slam:
         self._loop_checked = 0
         self._loop_round = 0                 # loop detections so far
         self._loop_hypotheses: list[_LoopHypothesis] = []
+        self._places = PlaceIndex()          # the keyframes' ORB descriptors (Kp/IndexShortlist)
         self._grid_poses: list[np.ndarray] = []
         self._period_ns = int(round(1e9 / c.detection_rate))
         # the per-frame degeneracy check samples about 40 x 30 normals whatever the image size
@@ -437,6 +439,8 @@ class Slam:
         kf = _Keyframe(len(self.keyframes), int(t_ns), cur, rgb, depth, self.scans.build(depth), self._path_m,
                        method, fallback, free_dir, segment=self._segment)
         self.keyframes.append(kf)
+        if c.index_shortlist > 0:
+            self._places.add(kf.id, self._features(kf).descriptors)
         self.graph.add_node(pose)
         if edge is not None:
             edge.j = kf.id
@@ -460,6 +464,21 @@ class Slam:
         if kf.features is None:
             kf.features = feat.extract(self._orb, kf.rgb, kf.depth, self.camera)
         return kf.features
+
+    def _ranked(self, query: feat.Features, allowed: list[int]) -> list[tuple[int, int]]:
+        """(-matches, id) of the keyframes in ``allowed`` with at least Vis/MinInliers ORB
+        matches to ``query``, most first: among the Kp/IndexShortlist keyframes the place index
+        votes for (replay/slam/places.py), or among all of them when that is 0."""
+        c = self.cfg
+        if c.index_shortlist > 0:
+            allowed = self._places.shortlist(query.descriptors, allowed, c.index_shortlist)
+        ranked = []
+        for kid in allowed:
+            n = len(feat.match(self._matcher, query, self._features(self.keyframes[kid])))
+            if n >= c.vis_min_inliers:
+                ranked.append((-n, kid))
+        ranked.sort()
+        return ranked
 
     def _pnp_guess(self, query: feat.Features, kf: _Keyframe) -> tuple[np.ndarray | None, int]:
         """Planar pose of the query frame in keyframe ``kf``'s base_link by ORB + PnP."""
@@ -515,12 +534,7 @@ class Slam:
             return None
         if len(features().descriptors) < c.vis_min_inliers:
             return None
-        ranked = []
-        for kf in self.keyframes:
-            n = len(feat.match(self._matcher, features(), self._features(kf)))
-            if n >= c.vis_min_inliers and kf.id not in tried:
-                ranked.append((-n, kf.id))
-        ranked.sort()
+        ranked = self._ranked(features(), [kf.id for kf in self.keyframes if kf.id not in tried])
         for _, kid in ranked[:c.reloc_max_candidates]:
             pnp_guess, _ = self._pnp_guess(features(), self.keyframes[kid])
             if pnp_guess is None:
@@ -596,12 +610,8 @@ class Slam:
         query = self._features(new)
         if len(query.descriptors) < c.vis_min_inliers:
             return
-        ranked = []
-        for kf in old:   # the proximity candidate too: from its PnP pose, without the drift budget
-            n = len(feat.match(self._matcher, query, self._features(kf)))
-            if n >= c.vis_min_inliers:
-                ranked.append((-n, kf.id))
-        ranked.sort()
+        # the proximity candidate too: from its PnP pose, without the drift budget
+        ranked = self._ranked(query, [kf.id for kf in old])
         for _, kid in ranked[:c.reloc_max_candidates]:
             pnp, _ = self._pnp_guess(query, self.keyframes[kid])
             if pnp is None:

@@ -60,9 +60,9 @@ def test_a_place_seen_again_is_found_as_often_through_the_shortlist_as_by_matchi
     shortlisted = matched = 0
     for k in usable:
         counts = [len(feat.match(bf, revisits[k], f)) for f in keyframes]
-        best_of = lambda ids: min(ids, key=lambda j: (-counts[j], j))  # noqa: E731
-        shortlisted += same_place(k, best_of(index.shortlist(revisits[k].descriptors, everyone, 8)))
-        matched += same_place(k, best_of(everyone))
+        short = index.shortlist(revisits[k].descriptors, everyone, 8)
+        shortlisted += same_place(k, min(short, key=lambda j: (-counts[j], j)))
+        matched += same_place(k, min(everyone, key=lambda j: (-counts[j], j)))
     assert shortlisted >= matched and shortlisted >= 0.6 * len(usable)
 
 

@@ -89,6 +89,12 @@ class SlamConfig:
                                          key="Odom/MaxOutOfPlane", range=(0.0, None))
     odom_min_depth_ratio: float = param(0.1, "frames with fewer valid depth pixels than this fraction "
                                         "cannot be tracked", key="Odom/MinDepthRatio", range=(0.0, 1.0))
+    odom_local_keyframes: int = param(4, "when a frame does not track against its reference keyframe, "
+                                      "register it against up to this many other keyframes within "
+                                      "RGBD/LocalRadius of the predicted pose (nearest first) before "
+                                      "declaring a loss: RGBD/MinFitness, and within Odom/MaxTranslation "
+                                      "and Odom/MaxRotation of the prediction (0 = off)",
+                                      key="Odom/LocalKeyframes", range=(0, 100))
     odom_reset_countdown: int = param(0, "restart tracking from the last pose after this many lost "
                                       "frames (0 = stay lost until relocalised)",
                                       key="Odom/ResetCountdown", range=(0, None))

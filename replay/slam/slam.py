@@ -252,7 +252,18 @@ class Slam:
                 is_kf = self._maybe_keyframe(t_ns, cur, rgb, depth, reg)
                 self._state = Tracking.OK
             else:
-                self._enter_lost()
+                local = self._track_local(cur) if depth_ok else None
+                if local is None:
+                    self._enter_lost()
+                else:
+                    kid, reg = local
+                    fitness, rmse = reg.fitness, reg.inlier_rmse
+                    self._switch_reference(kid, reg)
+                    # track on from this very view, tied to the keyframe it registered against
+                    self._add_keyframe(t_ns, cur, rgb, depth, self._pose.copy(),
+                                       Edge(kid, -1, reg.T, *_ODOM_SIGMA, False))
+                    is_kf = True
+                    self._state = Tracking.OK
         else:
             self._lost_frames += 1
             reloc = self._relocalise(cur, rgb, depth) if depth_ok else None
@@ -400,6 +411,42 @@ class Slam:
         if tight:
             return dt <= c.odom_fallback_translation and dr <= math.radians(c.odom_fallback_rotation)
         return dt <= c.odom_max_translation and dr <= math.radians(c.odom_max_rotation)
+
+    def _track_local(self, cur) -> tuple[int, Registration] | None:
+        """Odom/LocalKeyframes: the frame registered against another keyframe near the predicted
+        pose, as the reference would have been (RTAB-Map's odometry tracks against a local map of
+        keyframes, not one): (keyframe id, registration), or None."""
+        c = self.cfg
+        if c.odom_local_keyframes <= 0:
+            return None
+        predicted = self.graph.poses[self._ref] @ self._guess()
+        near = []
+        for kf in self.keyframes:
+            if kf.id == self._ref:
+                continue
+            dt, dr = _delta_between(self.graph.poses[kf.id], predicted)
+            if dt <= c.reloc_radius and dr <= math.radians(c.proximity_angle):
+                near.append((dt + 0.5 * dr, kf.id))
+        near.sort()
+        for _, kid in near[:c.odom_local_keyframes]:
+            guess = np.linalg.inv(self.graph.poses[kid]) @ predicted
+            reg = self._verify(cur, self.keyframes[kid], guess)
+            if reg is None:
+                continue
+            dt, dr = _delta_between(predicted, self.graph.poses[kid] @ reg.T)
+            if dt <= c.odom_max_translation and dr <= math.radians(c.odom_max_rotation):
+                return kid, reg
+        return None
+
+    def _switch_reference(self, kid: int, reg: Registration) -> None:
+        """Track on against keyframe ``kid``: the frame's pose in it is ``reg.T``."""
+        prev = self._pose
+        self._ref = kid
+        self._T_ref_cur = reg.T
+        self._pose = self.graph.poses[kid] @ reg.T
+        self._velocity = np.linalg.inv(prev) @ self._pose
+        self._last_fitness = reg.fitness
+        self._path_m += _planar_delta(self._velocity)[0]
 
     def _accept(self, reg: Registration) -> None:
         prev = self._pose

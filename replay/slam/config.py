@@ -95,6 +95,12 @@ class SlamConfig:
                                       "declaring a loss: RGBD/MinFitness, and within Odom/MaxTranslation "
                                       "and Odom/MaxRotation of the prediction (0 = off)",
                                       key="Odom/LocalKeyframes", range=(0, 100))
+    odom_feature_fallback: bool = param(True, "when no dense estimate of a frame is plausible (nor "
+                                        "Odom/LocalKeyframes), estimate its motion from the previous "
+                                        "frame by corners tracked with optical flow and PnP RANSAC "
+                                        "(Vis/MaxFeatures corners, Vis/MinInliers, Vis/PnPReprojError), "
+                                        "kept within Odom/MaxTranslation and Odom/MaxRotation of the "
+                                        "prediction", key="Odom/FeatureFallback")
     odom_reset_countdown: int = param(0, "restart tracking from the last pose after this many lost "
                                       "frames (0 = stay lost until relocalised)",
                                       key="Odom/ResetCountdown", range=(0, None))
@@ -155,6 +161,12 @@ class SlamConfig:
     loop_consistency_rotation: float = param(5.0, "agreement of two appearance loops' map corrections in "
                                              "heading (deg)", key="RGBD/LoopConsistencyRotation",
                                              range=(0.0, 180.0))
+    loop_switches_relocalisation: bool = param(True, "appearance loops confirmed by RGBD/LoopConsistency "
+                                               "(2 or more) that the graph cannot hold may switch off "
+                                               "one relocalisation between their ends (of the newest "
+                                               "three, the newest that lets the graph hold every other "
+                                               "measured edge): it becomes a restart edge",
+                                               key="RGBD/LoopSwitchesRelocalisation")
     loop_closure: bool = param(True, "detect loops and optimise the pose graph",
                                key="RGBD/LoopClosure")
     detection_rate: float = param(1.0, "map update rate (Hz, simulated time)",

@@ -38,6 +38,7 @@ class Edge:
     sigma_yaw: float
     loop: bool
     reset: bool = False   # tracking restarted where it was lost (Odom/ResetCountdown): no measurement
+    relocalisation: bool = False   # tracking resumed after a loss (switchable by loops)
 
 
 class PoseGraph:

@@ -25,6 +25,7 @@ from replay.slam.errors import SlamError
 from replay.slam.frames import validate_frame
 from replay.slam.graph import Edge, PoseGraph
 from replay.slam.mapping import GlobalGrid, Scan, ScanBuilder
+from replay.slam.flow import feature_motion
 from replay.slam.places import PlaceIndex
 from replay.slam.odometry import Odometry, Registration, make_rgbd, pin_threads, weakest_direction
 
@@ -177,6 +178,10 @@ class Slam:
         self.n_losses = 0
         self._relocalised_ns: int | None = None
         self.n_loop_closures = 0
+        self.n_switched = 0                  # relocalisation edges switched off by loops
+        self.n_feature_steps = 0             # frames tracked by Odom/FeatureFallback
+        self._prev_gray: np.ndarray | None = None   # the previous frame (Odom/FeatureFallback)
+        self._prev_depth: np.ndarray | None = None
         self._segment = 0                    # tracking restarts so far
         self._next_grid_ns: int | None = None
         self._loop_checked = 0
@@ -235,6 +240,7 @@ class Slam:
         rgb, depth = validate_frame(rgb, depth, self.camera, self.depth_source)
         self._prev_t_ns, self._t_ns = self._t_ns, int(t_ns)
         cur = make_rgbd(rgb, depth)
+        gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY) if self.cfg.odom_feature_fallback else None
         depth_ok = bool(np.count_nonzero(depth) >= self.cfg.odom_min_depth_ratio * depth.size)
         fitness, rmse, is_kf = 0.0, 0.0, False
         if not self.keyframes:
@@ -253,6 +259,8 @@ class Slam:
                 self._state = Tracking.OK
             else:
                 local = self._track_local(cur) if depth_ok else None
+                if local is None:
+                    local = self._track_features(gray)
                 if local is None:
                     self._enter_lost()
                 else:
@@ -275,11 +283,12 @@ class Slam:
                 # track on from this very view: the keyframe it matched may be far off, and
                 # tracking against it again would flap between lost and relocalised
                 self._add_keyframe(t_ns, cur, rgb, depth, self._pose.copy(),
-                                   Edge(self._ref, -1, reloc.T, *_LOOP_SIGMA, False))
+                                   Edge(self._ref, -1, reloc.T, *_LOOP_SIGMA, False, relocalisation=True))
                 is_kf = True
             elif depth_ok and 0 < self.cfg.odom_reset_countdown <= self._lost_frames:
                 self._reset(t_ns, cur, rgb, depth)
                 fitness, is_kf = 1.0, True
+        self._prev_gray, self._prev_depth = gray, depth
         grid = None
         if self._next_grid_ns is None:
             self._next_grid_ns = int(t_ns)
@@ -437,6 +446,30 @@ class Slam:
             if dt <= c.odom_max_translation and dr <= math.radians(c.odom_max_rotation):
                 return kid, reg
         return None
+
+    def _track_features(self, gray: np.ndarray | None) -> tuple[int, Registration] | None:
+        """Odom/FeatureFallback: the motion since the previous frame from tracked corners
+        (replay/slam/flow.py), within Odom/MaxTranslation and Odom/MaxRotation of the prediction
+        and the robot's limits: (reference keyframe, the frame's pose in it), or None."""
+        c = self.cfg
+        if gray is None or self._prev_gray is None or self._prev_depth is None:
+            return None
+        guess = self._guess()
+        step, n = feature_motion(self._prev_gray, self._prev_depth, gray, self.camera, self.odom.T_bc,
+                                 np.linalg.inv(self._T_ref_cur) @ guess, c.vis_max_features, c.vis_min_inliers,
+                                 c.vis_pnp_reprojection_error)
+        if step is None:
+            return None
+        T = self._T_ref_cur @ step
+        reg = Registration(T, 0.0, 0.0, 0.0, True)
+        dt, dr = self._deviation(reg, guess)
+        step_t, step_r = _planar_delta(step)
+        period = max(self._t_ns - self._prev_t_ns, 0) * 1e-9
+        if dt > c.odom_max_translation or dr > math.radians(c.odom_max_rotation) or \
+                step_t > 0.02 + c.odom_max_speed * period or step_r > math.radians(2.0 + c.odom_max_turn_rate * period):
+            return None
+        self.n_feature_steps += 1
+        return self._ref, reg
 
     def _switch_reference(self, kid: int, reg: Registration) -> None:
         """Track on against keyframe ``kid``: the frame's pose in it is ``reg.T``."""
@@ -691,7 +724,8 @@ class Slam:
         if len({h.round for h in agree}) + 1 < c.loop_consistency:
             self._loop_hypotheses = recent + [hyp]
             return False
-        if self._add_loops([(h.old, h.new, h.reg) for h in agree] + [(kid, new.id, reg)]):
+        if self._add_loops([(h.old, h.new, h.reg) for h in agree] + [(kid, new.id, reg)],
+                           switch=c.loop_consistency >= 2):
             self._loop_hypotheses = []
             return True
         self._loop_hypotheses = [h for h in recent if h not in agree]
@@ -710,21 +744,44 @@ class Slam:
         graph holds every measured edge within RGBD/OptimizeMaxError; True when added."""
         return self._confirmed(new, kid, reg) and self._add_loops([(kid, new.id, reg)])
 
-    def _add_loops(self, loops: list[tuple[int, int, Registration]]) -> bool:
+    def _add_loops(self, loops: list[tuple[int, int, Registration]], switch: bool = False) -> bool:
         """Add loop edges (old, new, registration) and optimise, unless the optimised graph holds
-        some measured edge beyond RGBD/OptimizeMaxError (then none is added); True when added."""
+        some measured edge beyond RGBD/OptimizeMaxError (then none is added); True when added.
+
+        ``switch`` (loops confirmed by RGBD/LoopConsistency, with
+        RGBD/LoopSwitchesRelocalisation): when the graph cannot hold them, a relocalisation
+        between the loops' ends may be the wrong edge (a corridor matched the other way round
+        after a long loss): the newest one whose switching off lets the graph hold every other
+        measured edge is made a restart edge, which measures nothing, and the loops are added."""
         c = self.cfg
         for old, new, reg in loops:
             self.graph.add_edge(Edge(old, new, reg.T, *_LOOP_SIGMA, True))
         poses = self.graph.optimise()
-        # a reset edge measures nothing (tracking restarted where it was lost): it may bend freely
-        worst = max((self.graph.edge_error(e, poses) for e in self.graph.edges if not e.reset), default=0.0)
-        if c.optimize_max_error > 0 and worst > c.optimize_max_error:
+        if not self._holds(poses) and switch and c.loop_switches_relocalisation:
+            first, last = min(o for o, _, _ in loops), max(n for _, n, _ in loops)
+            suspects = [e for e in self.graph.edges if e.relocalisation and not e.reset and first < e.j <= last]
+            for e in reversed(suspects[-3:]):
+                e.reset, sigmas = True, (e.sigma_t, e.sigma_yaw)
+                e.sigma_t, e.sigma_yaw = _RESET_SIGMA
+                poses = self.graph.optimise()
+                if self._holds(poses):
+                    self.n_switched += 1
+                    break
+                e.reset = False
+                e.sigma_t, e.sigma_yaw = sigmas
+        if not self._holds(poses):
             del self.graph.edges[-len(loops):]
             return False
         self._apply(poses)
         self.n_loop_closures += len(loops)
         return True
+
+    def _holds(self, poses: list[np.ndarray]) -> bool:
+        """RGBD/OptimizeMaxError: every measured edge within that many standard deviations."""
+        c = self.cfg
+        # a reset edge measures nothing (tracking restarted where it was lost): it may bend freely
+        worst = max((self.graph.edge_error(e, poses) for e in self.graph.edges if not e.reset), default=0.0)
+        return not (c.optimize_max_error > 0 and worst > c.optimize_max_error)
 
     def _apply(self, poses: list[np.ndarray]) -> None:
         """Move keyframes to optimised poses; the grid follows at the next map update."""

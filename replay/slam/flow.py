@@ -1,0 +1,116 @@
+"""Frame-to-frame feature odometry: corners tracked by optical flow, solved by PnP RANSAC.
+
+The dense registrations align surfaces and intensities as a whole; where the surfaces leave a
+direction of motion almost unconstrained (a long corridor seen along its axis, a wall at a
+slant) they slide along it, most of all on a turn, where the view changes fastest.  Texture
+does not slide: RTAB-Map's default odometry (Odom/Strategy 0, frame-to-frame with GFTT corners)
+tracks corners and solves the motion from their 3D positions in the previous frame.  Here that
+is the fallback when every dense estimate of a frame was implausible: Shi–Tomasi corners of the
+previous image, tracked into this one by pyramidal Lucas–Kanade (kept only where tracking back
+returns within a pixel), lifted to 3D by the previous depth, and solved by PnP RANSAC.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from replay.camera import PinholeCamera
+from replay.geometry import matrix_to_se2, se2_to_matrix
+
+
+def feature_motion(prev_gray: np.ndarray, prev_depth: np.ndarray, gray: np.ndarray, camera: PinholeCamera,
+                   T_bc: np.ndarray, init: np.ndarray, max_corners: int, min_inliers: int,
+                   reproj_error: float) -> tuple[np.ndarray | None, int]:
+    """Planar pose (4×4) of the current base_link in the previous one, or None.
+
+    Args:
+        prev_gray, gray: uint8 images of the previous and the current frame.
+        prev_depth: metres (0: missing) of the previous frame.
+        T_bc: the camera's optical frame in base_link.
+        init: the predicted motion (4×4, planar), where the refinement starts.
+        max_corners: corners detected in the previous image.
+        min_inliers: inliers needed.
+        reproj_error: reprojection threshold (px) of an inlier.
+
+    Returns:
+        (transform or None, inliers).  PnP RANSAC picks the inliers; the motion itself is then
+        solved in the floor plane (x, y, yaw): on points a few metres off, a small turn and a
+        sideways step look alike to a 6-DoF solve, which trades one for the other and for
+        motion the robot cannot make (up, down, tilting); three degrees of freedom cannot.
+    """
+    pts = cv2.goodFeaturesToTrack(prev_gray, maxCorners=max_corners, qualityLevel=0.01, minDistance=5,
+                                  blockSize=5)
+    if pts is None or len(pts) < min_inliers:
+        return None, 0
+    win, level = (15, 15), 2
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.01)
+    nxt, st, _ = cv2.calcOpticalFlowPyrLK(prev_gray, gray, pts, np.empty_like(pts), winSize=win, maxLevel=level,
+                                          criteria=crit)
+    back, st_b, _ = cv2.calcOpticalFlowPyrLK(gray, prev_gray, nxt, np.empty_like(nxt), winSize=win,
+                                             maxLevel=level, criteria=crit)
+    p0, p1 = pts.reshape(-1, 2), nxt.reshape(-1, 2)
+    ok = (st.ravel() == 1) & (st_b.ravel() == 1) & (np.linalg.norm(back.reshape(-1, 2) - p0, axis=1) < 1.0)
+    h, w = prev_depth.shape
+    u = np.clip(np.round(p0[:, 0]).astype(int), 0, w - 1)
+    v = np.clip(np.round(p0[:, 1]).astype(int), 0, h - 1)
+    z = prev_depth[v, u].astype(np.float64)
+    ok &= np.isfinite(z) & (z > 0)
+    ok &= (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
+    if np.count_nonzero(ok) < min_inliers:
+        return None, 0
+    p0, p1, z = p0[ok].astype(np.float64), p1[ok].astype(np.float64), z[ok]
+    obj = np.stack([(p0[:, 0] - camera.cx) * z / camera.fx, (p0[:, 1] - camera.cy) * z / camera.fy, z], axis=1)
+    found, _, _, inliers = cv2.solvePnPRansac(obj, p1, camera.K, None, iterationsCount=100,
+                                              reprojectionError=reproj_error, confidence=0.999,
+                                              flags=cv2.SOLVEPNP_ITERATIVE)
+    if not found or inliers is None or len(inliers) < min_inliers:
+        return None, 0 if inliers is None else int(len(inliers))
+    idx = inliers.ravel()
+    base = obj[idx] @ T_bc[:3, :3].T + T_bc[:3, 3]        # the points in the previous base_link
+    x = _planar_refine(base, p1[idx], camera, T_bc, matrix_to_se2(init))
+    n = int(np.count_nonzero(np.linalg.norm(_residuals(x, base, p1[idx], camera, T_bc), axis=1) <= reproj_error))
+    if n < min_inliers:
+        return None, n
+    return se2_to_matrix(*x), n
+
+
+def _project(x: np.ndarray, base: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray) -> np.ndarray:
+    """Pixels of base_link points of the previous frame, seen from the pose ``x`` (x, y, yaw)."""
+    c, s = np.cos(x[2]), np.sin(x[2])
+    dx, dy = base[:, 0] - x[0], base[:, 1] - x[1]
+    cur = np.stack([c * dx + s * dy, -s * dx + c * dy, base[:, 2]], axis=1)
+    R, t = T_bc[:3, :3], T_bc[:3, 3]
+    opt = (cur - t) @ R                                    # into the optical frame: Rᵀ (p - t)
+    zc = np.maximum(opt[:, 2], 1e-6)
+    return np.stack([camera.fx * opt[:, 0] / zc + camera.cx, camera.fy * opt[:, 1] / zc + camera.cy], axis=1)
+
+
+def _residuals(x, base, pixels, camera, T_bc) -> np.ndarray:
+    return _project(x, base, camera, T_bc) - pixels
+
+
+def _planar_refine(base: np.ndarray, pixels: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray,
+                   init: tuple[float, float, float], iterations: int = 10, huber: float = 1.0) -> np.ndarray:
+    """Gauss–Newton on (x, y, yaw) with Huber weights (px), numeric Jacobian."""
+    x = np.array(init, dtype=np.float64)
+    eps = np.array([1e-5, 1e-5, 1e-5])
+    for _ in range(iterations):
+        r = _residuals(x, base, pixels, camera, T_bc).ravel()
+        J = np.empty((len(r), 3))
+        for k in range(3):
+            d = np.zeros(3)
+            d[k] = eps[k]
+            J[:, k] = (_residuals(x + d, base, pixels, camera, T_bc).ravel() - r) / eps[k]
+        a = np.abs(r)
+        wts = np.where(a <= huber, 1.0, huber / np.maximum(a, 1e-12))
+        H = J.T @ (J * wts[:, None])
+        g = J.T @ (wts * r)
+        try:
+            step = np.linalg.solve(H + 1e-9 * np.eye(3), -g)
+        except np.linalg.LinAlgError:
+            break
+        x = x + step
+        if np.all(np.abs(step) < 1e-7):
+            break
+    return x

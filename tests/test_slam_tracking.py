@@ -221,24 +221,26 @@ def test_a_heading_broken_by_a_reset_is_repaired_by_a_loop_found_by_appearance(w
     assert errors[True][2] >= 1 and errors[True][1] < 3.0 and errors[True][0] < 0.1
 
 
-@pytest.mark.parametrize("prior", [True, False])
-def test_turning_in_front_of_a_plain_wall_is_tracked_with_the_degenerate_motion_prior(prior):
+@pytest.mark.parametrize("prior,features", [(True, False), (False, True), (False, False)])
+def test_turning_in_front_of_a_plain_wall_is_tracked_with_the_degenerate_motion_prior(prior, features):
     # bench31/07 starts 0.5 m from a plain wall: every surface in view is that wall, so the
-    # registration slides along it; only the motion guess says the robot did not
+    # registration slides along it; only the motion guess says the robot did not.  The
+    # frame-to-frame feature odometry (Odom/FeatureFallback) holds the turn too.
     from recorder.sim.suites import load_scene
 
     spec = load_scene("bench31/07")
     with World(spec, CAMERA) as w:
         w.set_pose(*spec.start)
-        slam = Slam(apply_overrides(SlamConfig(), [f"Odom/DegenerateMotionPrior={str(prior).lower()}"]),
+        slam = Slam(apply_overrides(SlamConfig(), [f"Odom/DegenerateMotionPrior={str(prior).lower()}",
+                                                   f"Odom/FeatureFallback={str(features).lower()}"]),
                     SLAM_CAMERA)
         start, outs = _run(w, slam, [Action.LEFT] * 30 + [None])
         lost = sum(o.tracking == Tracking.LOST for o in outs)
-        if prior:
+        if prior or features:
             dist, dyaw = _error(w, start, outs[-1])
-            assert lost == 0 and dyaw < 2.0 and dist < 0.05
+            assert lost == 0 and dyaw < 2.0 and dist < (0.05 if prior else 0.1)
         else:
-            assert lost > 20   # what the prior is for: without it the whole turn is lost
+            assert lost > 20   # what they are for: without either the whole turn is lost
 
 
 def test_turning_back_and_forth_at_a_slanted_plain_wall_is_tracked_by_the_last_resort_strategy():
@@ -348,3 +350,25 @@ def test_a_wrong_loop_by_appearance_is_not_closed_until_successive_views_agree(m
         worst[k], loops[k] = max(errs), out.n_loop_closures
     assert worst[1] > 0.3                     # the wrong loop, closed at once
     assert worst[2] < 0.05 and loops[2] >= 3  # not closed; the true ones are
+
+
+@pytest.mark.parametrize("holonomic", [True, False])
+def test_a_turn_in_a_corridor_keeps_its_heading_when_steps_must_be_arcs(holonomic):
+    """bench31/23, 43.8 s into a recorded session: driving down a corridor, then a 90° turn in
+    place.  On the turn's first frames the dense registration trades the turn for a sideways
+    slide (the corridor constrains sideways motion weakly), tracking is lost and the heading
+    breaks.  A differential drive cannot step sideways (Odom/Holonomic false): such an estimate
+    is implausible, the fallbacks find the turn, and the heading holds within 2°."""
+    from recorder.sim.suites import load_scene
+
+    with World(load_scene("bench31/23"), CAMERA) as w:
+        assert w.set_pose(5.7189, 3.876, math.radians(-103.9))
+        slam = Slam(apply_overrides(SlamConfig(), [f"Odom/Holonomic={str(holonomic).lower()}",
+                                                   "Odom/LocalKeyframes=0"]), SLAM_CAMERA)
+        start, outs = _run(w, slam, [Action.FORWARD] * 6 + [Action.LEFT] * 30 + [None])
+        dist, dyaw = _error(w, start, outs[-1])
+        lost = sum(o.tracking == Tracking.LOST for o in outs)
+    if holonomic:
+        assert lost > 20 and dyaw > 45.0
+    else:
+        assert lost == 0 and dyaw < 2.0 and dist < 0.05

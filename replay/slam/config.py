@@ -53,6 +53,15 @@ class SlamConfig:
                                           key="Odom/KeyFrameRotation", range=(0.5, 180.0))
     odom_planar: bool = param(True, "project every estimate to SE(2) (x, y, yaw): the robot drives on a floor",
                               key="Odom/Holonomic2D")
+    odom_holonomic: bool = param(False, "the robot can move sideways; false for a differential drive, "
+                                 "whose step from one frame to the next is an arc: its sideways part "
+                                 "follows from the forward part and the turn (y = x tan(yaw / 2)), so "
+                                 "a step off that arc by more than Odom/LateralTolerance is implausible "
+                                 "and Odom/FeatureFallback solves for the forward part and the turn alone",
+                                 key="Odom/Holonomic")
+    odom_lateral_tolerance: float = param(0.035, "with Odom/Holonomic false: how far (m) a frame-to-frame step "
+                                          "may be off the arc sideways", key="Odom/LateralTolerance",
+                                          range=(0.0, None))
     # -- tracking loss ----------------------------------------------------------------------------
     odom_loss_merge: float = param(1.0, "a loss within this many seconds of a relocalisation continues "
                                    "the same loss event (is not counted again)", key="Odom/LossMerge",
@@ -123,7 +132,7 @@ class SlamConfig:
     reloc_max_turn_rate: float = param(60.0, "a relocalisation turned from the last good pose by more than "
                                        "this rate (deg/s) times the time lost, plus 10°, is rejected",
                                        key="RGBD/RelocMaxTurnRate", range=(0.0, None))
-    reloc_appearance_turn: float = param(180.0, "a relocalisation whose heading the time lost does not bound "
+    reloc_appearance_turn: float = param(45.0, "a relocalisation whose heading the time lost does not bound "
                                          "to this (deg: 10° plus RGBD/RelocMaxTurnRate times the time "
                                          "lost) must be confirmed by appearance: ORB + PnP against the "
                                          "keyframe within 0.3 m and 10° of the registration (180: never)",
@@ -147,7 +156,7 @@ class SlamConfig:
     optimize_max_error: float = param(3.0, "reject loop closures whose graph error exceeds this many "
                                       "standard deviations", key="RGBD/OptimizeMaxError",
                                       range=(0.0, None))
-    loop_by_appearance: bool = param(False, "also look for loop closures by appearance among all older "
+    loop_by_appearance: bool = param(True, "also look for loop closures by appearance among all older "
                                      "keyframes (ORB matches, PnP, then dense registration), wherever the "
                                      "estimate puts them", key="RGBD/LoopByAppearance")
     loop_consistency: int = param(2, "an appearance loop is closed only when this many successive loop "

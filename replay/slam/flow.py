@@ -21,7 +21,7 @@ from replay.geometry import matrix_to_se2, se2_to_matrix
 
 def feature_motion(prev_gray: np.ndarray, prev_depth: np.ndarray, gray: np.ndarray, camera: PinholeCamera,
                    T_bc: np.ndarray, init: np.ndarray, max_corners: int, min_inliers: int,
-                   reproj_error: float) -> tuple[np.ndarray | None, int]:
+                   reproj_error: float, holonomic: bool = True) -> tuple[np.ndarray | None, int]:
     """Planar pose (4×4) of the current base_link in the previous one, or None.
 
     Args:
@@ -32,6 +32,8 @@ def feature_motion(prev_gray: np.ndarray, prev_depth: np.ndarray, gray: np.ndarr
         max_corners: corners detected in the previous image.
         min_inliers: inliers needed.
         reproj_error: reprojection threshold (px) of an inlier.
+        holonomic: False for a differential drive: the step is an arc, solved for its forward
+            part and its turn alone (y = x tan(yaw / 2)).
 
     Returns:
         (transform or None, inliers).  PnP RANSAC picks the inliers; the motion itself is then
@@ -68,7 +70,7 @@ def feature_motion(prev_gray: np.ndarray, prev_depth: np.ndarray, gray: np.ndarr
         return None, 0 if inliers is None else int(len(inliers))
     idx = inliers.ravel()
     base = obj[idx] @ T_bc[:3, :3].T + T_bc[:3, 3]        # the points in the previous base_link
-    x = _planar_refine(base, p1[idx], camera, T_bc, matrix_to_se2(init))
+    x = _planar_refine(base, p1[idx], camera, T_bc, matrix_to_se2(init), holonomic)
     n = int(np.count_nonzero(np.linalg.norm(_residuals(x, base, p1[idx], camera, T_bc), axis=1) <= reproj_error))
     if n < min_inliers:
         return None, n
@@ -91,26 +93,31 @@ def _residuals(x, base, pixels, camera, T_bc) -> np.ndarray:
 
 
 def _planar_refine(base: np.ndarray, pixels: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray,
-                   init: tuple[float, float, float], iterations: int = 10, huber: float = 1.0) -> np.ndarray:
-    """Gauss–Newton on (x, y, yaw) with Huber weights (px), numeric Jacobian."""
-    x = np.array(init, dtype=np.float64)
-    eps = np.array([1e-5, 1e-5, 1e-5])
+                   init: tuple[float, float, float], holonomic: bool = True, iterations: int = 10,
+                   huber: float = 1.0) -> np.ndarray:
+    """Gauss–Newton on (x, y, yaw), or on (x, yaw) along the arc, with Huber weights (px) and a
+    numeric Jacobian; returns (x, y, yaw)."""
+    def pose(p: np.ndarray) -> np.ndarray:
+        return p if holonomic else np.array([p[0], p[0] * np.tan(0.5 * p[1]), p[1]])
+
+    p = np.array(init if holonomic else (init[0], init[2]), dtype=np.float64)
+    eps = 1e-5
     for _ in range(iterations):
-        r = _residuals(x, base, pixels, camera, T_bc).ravel()
-        J = np.empty((len(r), 3))
-        for k in range(3):
-            d = np.zeros(3)
-            d[k] = eps[k]
-            J[:, k] = (_residuals(x + d, base, pixels, camera, T_bc).ravel() - r) / eps[k]
+        r = _residuals(pose(p), base, pixels, camera, T_bc).ravel()
+        J = np.empty((len(r), len(p)))
+        for k in range(len(p)):
+            d = np.zeros(len(p))
+            d[k] = eps
+            J[:, k] = (_residuals(pose(p + d), base, pixels, camera, T_bc).ravel() - r) / eps
         a = np.abs(r)
         wts = np.where(a <= huber, 1.0, huber / np.maximum(a, 1e-12))
         H = J.T @ (J * wts[:, None])
         g = J.T @ (wts * r)
         try:
-            step = np.linalg.solve(H + 1e-9 * np.eye(3), -g)
+            step = np.linalg.solve(H + 1e-9 * np.eye(len(p)), -g)
         except np.linalg.LinAlgError:
             break
-        x = x + step
+        p = p + step
         if np.all(np.abs(step) < 1e-7):
             break
-    return x
+    return pose(p)

@@ -122,6 +122,13 @@ def _delta_between(A: np.ndarray, B: np.ndarray) -> tuple[float, float]:
             abs(math.atan2(ca * sb - sa * cb, ca * cb + sa * sb)))
 
 
+def _off_arc(step: np.ndarray) -> float:
+    """How far (m) a planar frame-to-frame step is off sideways from the arc a differential drive
+    makes with its forward part and turn (Odom/Holonomic false)."""
+    x, y, yaw = matrix_to_se2(step)
+    return abs(y - x * math.tan(0.5 * yaw))
+
+
 class Slam:
     """RGB-D visual SLAM (a Python stand-in for RTAB-Map).
 
@@ -259,7 +266,7 @@ class Slam:
                 self._state = Tracking.OK
             else:
                 local = self._track_local(cur) if depth_ok else None
-                if local is None:
+                if local is None and depth_ok:   # the new keyframe needs this frame's depth
                     local = self._track_features(gray)
                 if local is None:
                     self._enter_lost()
@@ -416,6 +423,8 @@ class Slam:
         if step_t > 0.02 + c.odom_max_speed * period or \
                 step_r > math.radians(2.0 + c.odom_max_turn_rate * period):
             return False
+        if not c.odom_holonomic and _off_arc(np.linalg.inv(self._T_ref_cur) @ reg.T) > c.odom_lateral_tolerance:
+            return False
         dt, dr = self._deviation(reg, guess)
         if tight:
             return dt <= c.odom_fallback_translation and dr <= math.radians(c.odom_fallback_rotation)
@@ -457,7 +466,7 @@ class Slam:
         guess = self._guess()
         step, n = feature_motion(self._prev_gray, self._prev_depth, gray, self.camera, self.odom.T_bc,
                                  np.linalg.inv(self._T_ref_cur) @ guess, c.vis_max_features, c.vis_min_inliers,
-                                 c.vis_pnp_reprojection_error)
+                                 c.vis_pnp_reprojection_error, holonomic=c.odom_holonomic)
         if step is None:
             return None
         T = self._T_ref_cur @ step

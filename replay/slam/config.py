@@ -53,8 +53,9 @@ class SlamConfig:
                                           key="Odom/KeyFrameRotation", range=(0.5, 180.0))
     odom_planar: bool = param(True, "project every estimate to SE(2) (x, y, yaw): the robot drives on a floor",
                               key="Odom/Holonomic2D")
-    odom_holonomic: bool = param(False, "the robot can move sideways; false for a differential drive, "
-                                 "whose step from one frame to the next is an arc: its sideways part "
+    odom_holonomic: bool = param(True, "the robot can move sideways (as RTAB-Map, on by default: off, the large "
+                                 "flats' tracking drifted more, docs/slam.md); false for a differential "
+                                 "drive, whose step from one frame to the next is an arc: its sideways part "
                                  "follows from the forward part and the turn (y = x tan(yaw / 2)), so "
                                  "a step off that arc by more than Odom/LateralTolerance is implausible "
                                  "and Odom/FeatureFallback solves for the forward part and the turn alone",

@@ -116,3 +116,21 @@ def test_eval_refuses_an_existing_report_and_bad_inputs(tmp_path, capsys):
     rc, err = _replay_here(capsys, "eval", str(tmp_path / "bad.mcap"), "-o", str(tmp_path / "r2"))
     assert rc == 2 and "Traceback" not in err
     assert not (tmp_path / "r2").exists()
+
+
+def test_replay_of_a_session_with_loop_closures_is_bit_identical(tmp_path):
+    """A 16 s session closes its first loops when the look-around ends (the place index, the
+    loop consistency check and the pose graph all ran): the replay reproduces every SLAM
+    output of the log, to the bit."""
+    from recorder.config import make_config
+    from recorder.session import Session
+
+    path = tmp_path / "loops.mcap"
+    Session("bench31/03", make_config("orient", ["recorder.duration=16"]), seed=0).run(path)
+    last = None
+    with LogReader(path) as log:
+        for m in log.messages("/slam/status"):
+            last = m.value
+    assert last is not None and last.n_loop_closures >= 1
+    res = replay_slam(path, None, check=True)
+    assert res.divergence is None and res.frames == 160

@@ -111,6 +111,10 @@ class SlamConfig:
                                         "(Vis/MaxFeatures corners, Vis/MinInliers, Vis/PnPReprojError), "
                                         "kept within Odom/MaxTranslation and Odom/MaxRotation of the "
                                         "prediction", key="Odom/FeatureFallback")
+    odom_feature_arc: bool = param(True, "Odom/FeatureFallback solves for the forward part and the turn "
+                                   "alone, along the arc of a differential drive (y = x tan(yaw / 2)), "
+                                   "as with Odom/Holonomic false; false: for x, y and yaw",
+                                   key="Odom/FeatureArc")
     odom_reset_countdown: int = param(0, "restart tracking from the last pose after this many lost "
                                       "frames (0 = stay lost until relocalised)",
                                       key="Odom/ResetCountdown", range=(0, None))

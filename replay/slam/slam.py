@@ -466,7 +466,8 @@ class Slam:
         guess = self._guess()
         step, n = feature_motion(self._prev_gray, self._prev_depth, gray, self.camera, self.odom.T_bc,
                                  np.linalg.inv(self._T_ref_cur) @ guess, c.vis_max_features, c.vis_min_inliers,
-                                 c.vis_pnp_reprojection_error, holonomic=c.odom_holonomic)
+                                 c.vis_pnp_reprojection_error,
+                                 holonomic=c.odom_holonomic and not c.odom_feature_arc)
         if step is None:
             return None
         T = self._T_ref_cur @ step

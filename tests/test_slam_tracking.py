@@ -352,23 +352,24 @@ def test_a_wrong_loop_by_appearance_is_not_closed_until_successive_views_agree(m
     assert worst[2] < 0.05 and loops[2] >= 3  # not closed; the true ones are
 
 
-@pytest.mark.parametrize("holonomic", [True, False])
-def test_a_turn_in_a_corridor_keeps_its_heading_when_steps_must_be_arcs(holonomic):
+@pytest.mark.parametrize("overrides,holds", [([], True), (["Odom/Holonomic=false", "Odom/FeatureArc=false"], True),
+                                              (["Odom/FeatureArc=false"], False)])
+def test_a_turn_in_a_corridor_keeps_its_heading_when_steps_must_be_arcs(overrides, holds):
     """bench31/23, 43.8 s into a recorded session: driving down a corridor, then a 90° turn in
     place.  On the turn's first frames the dense registration trades the turn for a sideways
-    slide (the corridor constrains sideways motion weakly), tracking is lost and the heading
-    breaks.  A differential drive cannot step sideways (Odom/Holonomic false): such an estimate
-    is implausible, the fallbacks find the turn, and the heading holds within 2°."""
+    slide (the corridor constrains sideways motion weakly), and tracking is lost.  The
+    frame-to-frame features hold the turn when solved along the arc of a differential drive
+    (Odom/FeatureArc, the default), as does Odom/Holonomic false; a free (x, y, yaw) solve
+    trades the turn for a sideways step too, and the heading breaks."""
     from recorder.sim.suites import load_scene
 
     with World(load_scene("bench31/23"), CAMERA) as w:
         assert w.set_pose(5.7189, 3.876, math.radians(-103.9))
-        slam = Slam(apply_overrides(SlamConfig(), [f"Odom/Holonomic={str(holonomic).lower()}",
-                                                   "Odom/LocalKeyframes=0"]), SLAM_CAMERA)
+        slam = Slam(apply_overrides(SlamConfig(), overrides), SLAM_CAMERA)
         start, outs = _run(w, slam, [Action.FORWARD] * 6 + [Action.LEFT] * 30 + [None])
         dist, dyaw = _error(w, start, outs[-1])
         lost = sum(o.tracking == Tracking.LOST for o in outs)
-    if holonomic:
-        assert lost > 20 and dyaw > 45.0
-    else:
+    if holds:
         assert lost == 0 and dyaw < 2.0 and dist < 0.05
+    else:
+        assert lost > 20 and dyaw > 45.0

@@ -373,3 +373,39 @@ def test_a_turn_in_a_corridor_keeps_its_heading_when_steps_must_be_arcs(override
         assert lost == 0 and dyaw < 2.0 and dist < 0.05
     else:
         assert lost > 20 and dyaw > 45.0
+
+
+@pytest.mark.parametrize("wrong_deg", [90.0, 178.0])
+def test_consistent_loops_switch_off_a_wrong_relocalisation_the_graph_cannot_hold(wrong_deg):
+    """A relocalisation after a long loss put the rest of the chain turned round (a corridor
+    matched the other way round).  Two appearance loops that agree (RGBD/LoopConsistency)
+    contradict it: the graph cannot hold them with it, so the relocalisation edge is switched
+    off (RGBD/LoopSwitchesRelocalisation) and the optimised chain is straight again; with the
+    switch off, the loops are refused and the map stays broken."""
+    from replay.slam.graph import Edge, PoseGraph
+    from replay.slam.odometry import Registration
+
+    step = se2_to_matrix(1.0, 0.0, 0.0)
+    wrong = se2_to_matrix(1.0, 0.0, math.radians(wrong_deg))
+    for switch in (True, False):
+        slam = Slam(apply_overrides(SlamConfig(), [f"RGBD/LoopSwitchesRelocalisation={str(switch).lower()}"]),
+                    SLAM_CAMERA)
+        graph = PoseGraph()
+        pose = np.eye(4)
+        graph.add_node(pose)
+        for k in range(5):
+            T = wrong if k == 2 else step
+            pose = pose @ T
+            graph.add_node(pose)
+            graph.add_edge(Edge(k, k + 1, T, 0.02, math.radians(1.0), False, relocalisation=(k == 2)))
+        slam.graph, slam._ref, slam._T_ref_cur = graph, 5, np.eye(4)
+        loops = [(1, 4, Registration(se2_to_matrix(3.0, 0.0, 0.0), 0.9, 0.0, 0.0, True)),
+                 (0, 5, Registration(se2_to_matrix(5.0, 0.0, 0.0), 0.9, 0.0, 0.0, True))]
+        added = slam._add_loops(loops, switch=True)
+        x, y, yaw = matrix_to_se2(slam.graph.poses[5])
+        if switch:
+            assert added and slam.n_switched == 1 and slam.graph.edges[2].reset
+            assert math.hypot(x - 5.0, y) < 0.05 and abs(math.degrees(wrap_angle(yaw))) < 1.0
+        else:
+            assert not added and len(slam.graph.edges) == 5
+            assert abs(math.degrees(wrap_angle(yaw))) > wrong_deg - 1.0

@@ -770,10 +770,18 @@ class Slam:
         if not self._holds(poses) and switch and c.loop_switches_relocalisation:
             first, last = min(o for o, _, _ in loops), max(n for _, n, _ in loops)
             suspects = [e for e in self.graph.edges if e.relocalisation and not e.reset and first < e.j <= last]
+            before = self.graph.poses
+            o, n, r = loops[-1]
             for e in reversed(suspects[-3:]):
                 e.reset, sigmas = True, (e.sigma_t, e.sigma_yaw)
                 e.sigma_t, e.sigma_yaw = _RESET_SIGMA
+                # the optimiser starts from the chain after the edge moved as the loop says: from
+                # a segment turned round, Levenberg–Marquardt does not find its way back
+                C = before[o] @ r.T @ np.linalg.inv(before[n])
+                self.graph.poses = [p if k < e.j else se2_to_matrix(*matrix_to_se2(C @ p))
+                                    for k, p in enumerate(before)]
                 poses = self.graph.optimise()
+                self.graph.poses = before
                 if self._holds(poses):
                     self.n_switched += 1
                     break

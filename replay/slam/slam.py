@@ -273,7 +273,8 @@ class Slam:
                 else:
                     kid, reg = local
                     fitness, rmse = reg.fitness, reg.inlier_rmse
-                    self._switch_reference(kid, reg)
+                    self._ref = kid          # track on against it: the frame's pose in it is reg.T
+                    self._accept(reg)
                     # track on from this very view, tied to the keyframe it registered against
                     self._add_keyframe(t_ns, cur, rgb, depth, self._pose.copy(),
                                        Edge(kid, -1, reg.T, *_ODOM_SIGMA, False))
@@ -418,10 +419,7 @@ class Slam:
         if reg.inlier_rmse > c.odom_max_rmse or reg.out_of_plane > c.odom_max_out_of_plane:
             return False
         # the robot's own limits: a velocity built from a few bad estimates must not carry on
-        step_t, step_r = _delta_between(self._T_ref_cur, reg.T)
-        period = max(self._t_ns - self._prev_t_ns, 0) * 1e-9
-        if step_t > 0.02 + c.odom_max_speed * period or \
-                step_r > math.radians(2.0 + c.odom_max_turn_rate * period):
+        if not self._within_limits(*_delta_between(self._T_ref_cur, reg.T)):
             return False
         if not c.odom_holonomic and _off_arc(np.linalg.inv(self._T_ref_cur) @ reg.T) > c.odom_lateral_tolerance:
             return False
@@ -429,6 +427,14 @@ class Slam:
         if tight:
             return dt <= c.odom_fallback_translation and dr <= math.radians(c.odom_fallback_rotation)
         return dt <= c.odom_max_translation and dr <= math.radians(c.odom_max_rotation)
+
+    def _within_limits(self, step_t: float, step_r: float) -> bool:
+        """A frame-to-frame step (m, rad) the robot can make: Odom/MaxSpeed (+ 2 cm) and
+        Odom/MaxTurnRate (+ 2°) over the time since the previous frame."""
+        c = self.cfg
+        period = max(self._t_ns - self._prev_t_ns, 0) * 1e-9
+        return step_t <= 0.02 + c.odom_max_speed * period and \
+            step_r <= math.radians(2.0 + c.odom_max_turn_rate * period)
 
     def _track_local(self, cur) -> tuple[int, Registration] | None:
         """Odom/LocalKeyframes: the frame registered against another keyframe near the predicted
@@ -473,23 +479,11 @@ class Slam:
         T = self._T_ref_cur @ step
         reg = Registration(T, 0.0, 0.0, 0.0, True)
         dt, dr = self._deviation(reg, guess)
-        step_t, step_r = _planar_delta(step)
-        period = max(self._t_ns - self._prev_t_ns, 0) * 1e-9
         if dt > c.odom_max_translation or dr > math.radians(c.odom_max_rotation) or \
-                step_t > 0.02 + c.odom_max_speed * period or step_r > math.radians(2.0 + c.odom_max_turn_rate * period):
+                not self._within_limits(*_planar_delta(step)):
             return None
         self.n_feature_steps += 1
         return self._ref, reg
-
-    def _switch_reference(self, kid: int, reg: Registration) -> None:
-        """Track on against keyframe ``kid``: the frame's pose in it is ``reg.T``."""
-        prev = self._pose
-        self._ref = kid
-        self._T_ref_cur = reg.T
-        self._pose = self.graph.poses[kid] @ reg.T
-        self._velocity = np.linalg.inv(prev) @ self._pose
-        self._last_fitness = reg.fitness
-        self._path_m += _planar_delta(self._velocity)[0]
 
     def _accept(self, reg: Registration) -> None:
         prev = self._pose

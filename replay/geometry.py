@@ -21,6 +21,25 @@ def matrix_to_se2(T: np.ndarray) -> tuple[float, float, float]:
     return float(T[0, 3]), float(T[1, 3]), float(math.atan2(T[1, 0], T[0, 0]))
 
 
+def planar_delta(T: np.ndarray) -> tuple[float, float]:
+    """(translation m, |rotation| rad) of a planar transform."""
+    x, y, yaw = matrix_to_se2(T)
+    return math.hypot(x, y), abs(yaw)
+
+
+def delta_between(A: np.ndarray, B: np.ndarray) -> tuple[float, float]:
+    """``planar_delta(inv(A) @ B)`` for planar transforms, in closed form.
+
+    SLAM's tests on motions (plausibility, keyframe distances, loop and relocalisation
+    gates) call this a few dozen times a frame; a 4×4 LU inverse each time cost more
+    than the rest of the test.
+    """
+    ca, sa, cb, sb = float(A[0, 0]), float(A[1, 0]), float(B[0, 0]), float(B[1, 0])
+    ex, ey = float(B[0, 3] - A[0, 3]), float(B[1, 3] - A[1, 3])
+    return (math.hypot(ca * ex + sa * ey, ca * ey - sa * ex),
+            abs(math.atan2(ca * sb - sa * cb, ca * cb + sa * sb)))
+
+
 def base_to_camera_optical(mount_height: float) -> np.ndarray:
     """Transform of the camera's optical frame in base_link.
 

@@ -17,7 +17,7 @@ from replay.errors import VslamError
 from replay.geometry import se2_to_matrix
 from replay.grid import FREE, OCCUPIED
 from replay.slam import Slam, SlamConfig, SlamError, Tracking
-from replay.slam.mapping import GlobalGrid, ScanBuilder
+from replay.slam.mapping import GlobalGrid, KeyframeMap, ScanBuilder
 
 DT_NS = 100_000_000
 CAMERA = PinholeCamera.from_hfov(160, 120, 90.0)
@@ -32,7 +32,7 @@ def scene():
 
 @pytest.fixture(scope="module")
 def look_around(scene):
-    """Outputs of a 360° turn at the start, and the final map."""
+    """Outputs of a 360° turn at the start, the final map and keyframe poses."""
     spec, _ = scene
     with World(spec, CAMERA) as world:
         slam = Slam(SlamConfig(), SLAM_CAMERA)
@@ -40,7 +40,7 @@ def look_around(scene):
         for k in range(121):
             outs.append(slam.step(*world.render(), k * DT_NS))
             world.step(Action.LEFT)
-        return outs, slam.map()
+        return outs, slam.map(), slam.keyframe_poses()
 
 
 def _to_scene(grid, spec, rows, cols):
@@ -52,7 +52,7 @@ def _to_scene(grid, spec, rows, cols):
 
 
 def test_grid_is_emitted_once_a_second_of_simulated_time(look_around):
-    outs, _ = look_around
+    outs, _, _ = look_around
     emitted = [k for k, o in enumerate(outs) if o.grid is not None]
     assert emitted == list(range(0, 121, 10))
     g = outs[-1].grid
@@ -62,7 +62,7 @@ def test_grid_is_emitted_once_a_second_of_simulated_time(look_around):
 
 def test_look_around_map_agrees_with_the_ground_truth(scene, look_around):
     spec, gt = scene
-    _, grid = look_around
+    _, grid, _ = look_around
     near_occ = ndimage.binary_dilation(gt.data == OCCUPIED, structure=np.ones((5, 5), bool))
     for label, truth, min_agree in ((OCCUPIED, near_occ, 0.8), (FREE, gt.data == FREE, 0.9)):
         rows, cols = np.nonzero(grid.data == label)
@@ -73,6 +73,18 @@ def test_look_around_map_agrees_with_the_ground_truth(scene, look_around):
         agree = np.count_nonzero(truth[gr[ok], gc[ok]]) / max(1, len(rows))
         assert agree >= min_agree, (label, agree)
     assert grid.known_area_m2() > 5.0
+
+
+def test_keyframe_poses_of_a_turn_in_place_stay_at_the_start_and_go_round(look_around):
+    outs, _, poses = look_around
+    assert len(poses) == outs[-1].n_keyframes > 1
+    assert np.array_equal(poses[0], np.eye(4))
+    assert max(math.hypot(p[0, 3], p[1, 3]) for p in poses) < 0.15
+    yaws = sorted(math.degrees(math.atan2(p[1, 0], p[0, 0])) % 360.0 for p in poses)
+    gaps = np.diff(yaws + [yaws[0] + 360.0])
+    assert gaps.max() < 2 * SlamConfig().odom_keyframe_rotation + 2.0
+    poses[0][0, 3] = 5.0                 # a copy: the graph keeps its own
+    assert len(outs) == 121
 
 
 def test_nan_and_zero_depth_are_missing_not_obstacles():
@@ -114,6 +126,15 @@ def test_global_grid_follows_a_moved_keyframe():
     ya = after.origin[1] + occ_after[:, 0].mean() * 0.05
     assert xb > 1.8 and ya > 1.8
     assert np.count_nonzero(after.data >= 0) == pytest.approx(np.count_nonzero(before.data >= 0), rel=0.1)
+    # the SLAM map keeps each keyframe's scan at its pose in the graph: moved, it is moved
+    km = KeyframeMap(0.05, cfg.grid_occupied_ratio)
+    km.update([scan], [np.eye(4)])
+    assert np.array_equal(km.to_grid().data, before.data)
+    km.update([scan], [se2_to_matrix(0.01, 0.0, 0.0)])          # under half a cell: left as it is
+    assert np.array_equal(km.to_grid().data, before.data)
+    km.update([scan], [se2_to_matrix(0.0, 0.0, math.pi / 2)])
+    moved = km.to_grid()
+    assert np.array_equal(moved.data, after.data) and moved.origin == after.origin
 
 
 def test_depth_edge_step_leaves_the_ramp_of_a_blurred_edge_out_of_the_grid():

@@ -398,13 +398,13 @@ def test_consistent_loops_switch_off_a_wrong_relocalisation_the_graph_cannot_hol
             pose = pose @ T
             graph.add_node(pose)
             graph.add_edge(Edge(k, k + 1, T, 0.02, math.radians(1.0), False, relocalisation=(k == 2)))
-        slam.graph, slam._ref, slam._T_ref_cur = graph, 5, np.eye(4)
+        slam.memory.graph = graph
         loops = [(1, 4, Registration(se2_to_matrix(3.0, 0.0, 0.0), 0.9, 0.0, 0.0, True)),
                  (0, 5, Registration(se2_to_matrix(5.0, 0.0, 0.0), 0.9, 0.0, 0.0, True))]
-        added = slam._add_loops(loops, switch=True)
+        added = slam.loops.add_loops(loops, switch=True)
         x, y, yaw = matrix_to_se2(slam.graph.poses[5])
         if switch:
-            assert added and slam.n_switched == 1 and slam.graph.edges[2].reset
+            assert added and slam.loops.n_switched == 1 and slam.graph.edges[2].reset
             assert math.hypot(x - 5.0, y) < 0.05 and abs(math.degrees(wrap_angle(yaw))) < 1.0
         else:
             assert not added and len(slam.graph.edges) == 5

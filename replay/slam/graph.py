@@ -19,6 +19,10 @@ from replay.geometry import matrix_to_se2, se2_to_matrix, wrap_angle
 
 _reg = o3d.pipelines.registration
 PLANE_SIGMA = 1e-3
+# standard deviations of SLAM's edges (m, rad): odometry per keyframe step, loops, resets
+ODOM_SIGMA = (0.02, math.radians(1.0))
+LOOP_SIGMA = (0.03, math.radians(1.5))
+RESET_SIGMA = (1.0, math.radians(30.0))
 
 
 def information(sigma_t: float, sigma_yaw: float) -> np.ndarray:

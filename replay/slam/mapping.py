@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from replay.camera import PinholeCamera
-from replay.geometry import base_to_camera_optical
+from replay.geometry import base_to_camera_optical, delta_between
 from replay.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 
 _BEARING_BIN = math.radians(0.5)
@@ -198,3 +198,33 @@ class GlobalGrid:
         data[(self.hits > 0) & (self.hits >= self.ratio * self.free)] = OCCUPIED
         return OccupancyGrid(data=data, resolution=self.cell,
                              origin=(self.c0 * self.cell, self.r0 * self.cell))
+
+
+class KeyframeMap:
+    """The grid of every keyframe's scan at its current pose in the pose graph.
+
+    :meth:`update` adds the scans of new keyframes and moves those the graph shifted by more
+    than half a cell or 0.3°: subtracted at the old pose, added at the new one.
+    """
+
+    def __init__(self, cell: float, occupied_ratio: float):
+        self.cell = cell
+        self.grid = GlobalGrid(cell, occupied_ratio)
+        self._placed: list[np.ndarray] = []   # the pose each keyframe's scan is fused at
+
+    def update(self, scans: list[Scan], poses: list[np.ndarray]) -> None:
+        """Bring the grid to keyframe ``k``'s scan ``scans[k]`` at ``poses[k]``, for every k."""
+        for k, (scan, new) in enumerate(zip(scans, poses)):
+            if k >= len(self._placed):
+                self.grid.add(scan, new)
+                self._placed.append(new)
+                continue
+            old = self._placed[k]
+            dt, dr = delta_between(old, new)
+            if dt > 0.5 * self.cell or dr > math.radians(0.3):
+                self.grid.add(scan, old, -1)
+                self.grid.add(scan, new, +1)
+                self._placed[k] = new
+
+    def to_grid(self) -> OccupancyGrid | None:
+        return self.grid.to_grid()

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from replay.camera import PinholeCamera
-from replay.geometry import matrix_to_se2, se2_to_matrix
+from replay.geometry import delta_between, matrix_to_se2, se2_to_matrix
 from replay.grid import OccupancyGrid
 from replay.log import types as T
 from replay.log.fastcdr import fast_cdr, value_from_cdr
@@ -28,7 +28,7 @@ from replay.slam.config import SlamConfig
 from replay.slam.errors import SlamError
 from replay.slam.frames import validate_frame
 from replay.slam.mapping import GlobalGrid, ScanBuilder
-from replay.slam.slam import SlamOutput, Tracking, _delta_between
+from replay.slam.slam import SlamOutput, Tracking
 
 
 def as_logged(value: Any, msgtype: str, frame_id: str) -> Any:
@@ -99,7 +99,7 @@ class OracleSlam:
             if self._last_kf is None:
                 is_kf = True
             else:
-                dt, dr = _delta_between(self._last_kf, pose)
+                dt, dr = delta_between(self._last_kf, pose)
                 is_kf = dt > c.odom_keyframe_translation or dr > math.radians(c.odom_keyframe_rotation)
             if is_kf:
                 self.grid.add(self.scans.build(depth), pose)

@@ -1,0 +1,270 @@
+"""Tracking: the pose of each frame from the reference keyframe's view.
+
+Frame-to-keyframe dense registration (replay/slam/odometry.py) from a constant-velocity
+guess, judged by fitness, RMSE and motion (:meth:`Tracker.plausible`), with the fallback
+methods, then the nearby keyframes (``Odom/LocalKeyframes``) and frame-to-frame feature
+odometry (``Odom/FeatureFallback``, replay/slam/flow.py) before a loss.  Reads the
+``Odom/*`` parameters; docs/slam.md explains them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from replay.camera import PinholeCamera
+from replay.geometry import delta_between, matrix_to_se2, planar_delta
+from replay.slam.config import SlamConfig
+from replay.slam.flow import feature_motion
+from replay.slam.memory import Memory
+from replay.slam.odometry import Registration, weakest_direction
+
+_STRATEGIES = ("hybrid", "point_to_plane", "intensity")  # the odometry methods (Odom/Strategy)
+
+
+def off_arc(step: np.ndarray) -> float:
+    """How far (m) a planar frame-to-frame step is off sideways from the arc a differential drive
+    makes with its forward part and turn (Odom/Holonomic false)."""
+    x, y, yaw = matrix_to_se2(step)
+    return abs(y - x * math.tan(0.5 * yaw))
+
+
+class Tracker:
+    """The current frame's pose: in the reference keyframe (``T_ref_cur``) and in the map (``pose``).
+
+    While lost, ``pose`` holds the last good pose.  ``ref`` is -1 before the first keyframe.
+    """
+
+    def __init__(self, config: SlamConfig, camera: PinholeCamera, memory: Memory):
+        self.cfg = config
+        self.camera = camera
+        self.memory = memory
+        self.odom = memory.odom
+        self.ref = -1                        # keyframe the current frame is tracked against
+        self.T_ref_cur = np.eye(4)           # current base_link in the reference keyframe
+        self.velocity = np.eye(4)            # last frame-to-frame motion (constant-velocity guess)
+        self.pose = np.eye(4)
+        self.path_m = 0.0                    # distance travelled by the estimate
+        self.n_feature_steps = 0             # frames tracked by Odom/FeatureFallback
+        self._last_fitness = 1.0             # fitness of the last tracked frame
+        self._period = 0.0                   # time since the previous frame (s)
+        self._prev_gray: np.ndarray | None = None   # the previous frame (Odom/FeatureFallback)
+        self._prev_depth: np.ndarray | None = None
+        # the per-frame degeneracy check samples about 40 x 30 normals whatever the image size
+        self._coarse_step = max(2, camera.width // 40)
+
+    # -- the state ---------------------------------------------------------------------------------
+    def guess(self) -> np.ndarray:
+        """The constant-velocity prediction of the frame in the reference keyframe."""
+        return self.T_ref_cur @ self.velocity
+
+    def begin(self, period_ns: int) -> None:
+        """A new frame, ``period_ns`` after the previous one."""
+        self._period = max(period_ns, 0) * 1e-9
+
+    def end(self, gray: np.ndarray | None, depth: np.ndarray) -> None:
+        """The frame is done: it is the previous one for Odom/FeatureFallback."""
+        self._prev_gray, self._prev_depth = gray, depth
+
+    def accept(self, reg: Registration) -> None:
+        """The frame is at ``reg.T`` in the reference keyframe."""
+        prev = self.pose
+        self.T_ref_cur = reg.T
+        self.pose = self.memory.pose(self.ref) @ reg.T
+        self.velocity = np.linalg.inv(prev) @ self.pose
+        self._last_fitness = reg.fitness
+        self.path_m += planar_delta(self.velocity)[0]
+
+    def anchor(self, kid: int, pose: np.ndarray) -> None:
+        """Track on from keyframe ``kid``, just taken at ``pose`` from this frame."""
+        self.ref = kid
+        self.T_ref_cur = np.eye(4)
+        self.pose = pose.copy()
+        self._last_fitness = 1.0             # the keyframe registers perfectly on itself
+
+    def place(self, kid: int, T: np.ndarray) -> None:
+        """Relocalised: the frame is at ``T`` in keyframe ``kid``, its motion unknown."""
+        self.ref = kid
+        self.T_ref_cur = T
+        self.pose = self.memory.pose(kid) @ T
+        self.velocity = np.eye(4)
+
+    def stop(self) -> None:
+        """Lost: the motion guess is forgotten."""
+        self.velocity = np.eye(4)
+
+    def follow_graph(self) -> None:
+        """The graph moved the keyframes: the pose follows its reference."""
+        self.pose = self.memory.pose(self.ref) @ self.T_ref_cur
+
+    # -- registration ------------------------------------------------------------------------------
+    def methods(self, depth: np.ndarray, step: int) -> tuple[str, str, float, tuple[float, float]]:
+        """(method, fallback) for tracking against a view with this depth image, with the view's
+        planar constraint and its weakest direction (:func:`weakest_direction`)."""
+        c = self.cfg
+        method, fallback = c.odom_strategy, c.odom_fallback_strategy
+        lam, u = weakest_direction(depth, self.camera, self.odom.T_bc, c.odom_depth_max, step)
+        if method == "point_to_plane" and fallback != "none" and lam < c.odom_min_planar_constraint:
+            # point-to-plane would slide along the walls here, unnoticed: it may not even be the fallback
+            method = c.odom_degenerate_strategy
+            fallback = "hybrid" if method != "hybrid" else "intensity"
+        return method, fallback, lam, u
+
+    def track(self, cur, depth: np.ndarray, depth_ok: bool) -> Registration:
+        """The frame registered against the reference keyframe (judge it with :meth:`plausible`)."""
+        guess = self.guess()
+        if not depth_ok:
+            return Registration(guess, 0.0, 0.0, 0.0, False)
+        kf = self.memory[self.ref]
+        method, fallback = kf.method, kf.fallback
+        if method == "point_to_plane" and fallback != "none":
+            # the keyframe was well constrained, but the view may have turned degenerate since
+            # (driving into a corridor), where even standing still fits and the estimate stalls:
+            # then the degenerate strategy leads, and point-to-plane, which still gets turns
+            # right there, is its fallback
+            if self.methods(depth, self._coarse_step)[0] != method:
+                method, fallback = self.cfg.odom_degenerate_strategy, method
+        tried: list[Registration] = []
+
+        def register(init: np.ndarray, meth: str) -> Registration:
+            tried.append(self.odom.register(cur, kf.rgbd, init, meth))
+            return tried[-1]
+
+        reg = self._track_methods(register, guess, method, fallback)
+        if kf.free_dir is not None and tried[0].solved and not self.plausible(reg, guess):
+            # Odom/DegenerateMotionPrior: the keyframe's surfaces leave one direction of planar
+            # motion unobserved (a plain wall ahead) and the estimate slid along it: there the
+            # first estimate keeps the motion guess, the rest (the turn, the distance to the
+            # wall) is measured
+            reg = tried[0]
+            ux, uy = kf.free_dir
+            T = reg.T.copy()
+            d = (T[0, 3] - guess[0, 3]) * ux + (T[1, 3] - guess[1, 3]) * uy
+            T[0, 3] -= d * ux
+            T[1, 3] -= d * uy
+            reg = Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
+        return reg
+
+    def _track_methods(self, register, guess: np.ndarray, method: str, fallback: str) -> Registration:
+        """The tracking registration: the method from the guess, from standing still, the fallback."""
+        reg = register(guess, method)
+        moving = not np.array_equal(self.velocity, np.eye(4))
+        ok = self.plausible(reg, guess)
+        if moving and (not ok or reg.fitness < self._last_fitness - self.cfg.odom_guess_fitness_drop):
+            # the motion changed (a turn began, ended or reversed) and the constant-velocity
+            # guess led astray, which shows as a sudden fall in fitness: start again from
+            # standing still, and keep the better fit
+            still = register(self.T_ref_cur, method)
+            if self.plausible(still, guess) and \
+                    (not ok or still.fitness > reg.fitness + 0.5 * self.cfg.odom_guess_fitness_drop):
+                reg = still
+        if fallback in ("none", method) or self.plausible(reg, guess, tight=True):
+            return reg
+        alt = register(guess, fallback)
+        if self.plausible(alt, guess, tight=True):
+            return alt
+        if not self.plausible(reg, guess):
+            if self.plausible(alt, guess):
+                return alt
+            # both failed: the remaining strategy is the last resort before a loss.  Near a
+            # plain wall seen at a slant, point-to-plane slides along it and intensity finds
+            # too little texture, while hybrid holds; declaring a loss there instead makes the
+            # recovery turn and the path follower undo each other frame after frame
+            last = next(m for m in _STRATEGIES if m not in (method, fallback))
+            for init in (guess, self.T_ref_cur) if moving else (guess,):
+                res = register(init, last)
+                if self.plausible(res, guess):
+                    return res
+            return alt
+        if self.plausible(alt, guess):
+            # both loosely plausible: the one nearer the motion prior
+            return alt if sum(self._deviation(alt, guess)) < sum(self._deviation(reg, guess)) else reg
+        return reg
+
+    def _deviation(self, reg: Registration, guess: np.ndarray) -> tuple[float, float]:
+        """Distance (m, rad) of an estimate from the nearer motion prior.
+
+        The priors are the constant-velocity guess and standing still: the velocity itself
+        comes from noisy estimates, so either may be the better one.  "Nearer" weighs
+        metres and radians by their limits, Odom/MaxTranslation and Odom/MaxRotation.
+        """
+        scale_t = max(self.cfg.odom_max_translation, 1e-9)
+        scale_r = max(math.radians(self.cfg.odom_max_rotation), 1e-9)
+        devs = [delta_between(prior, reg.T) for prior in (guess, self.T_ref_cur)]
+        return min(devs, key=lambda d: d[0] / scale_t + d[1] / scale_r)
+
+    def plausible(self, reg: Registration, guess: np.ndarray, tight: bool = False) -> bool:
+        """Open3D reports success even when it failed: judge fitness, RMSE and motion ourselves."""
+        c = self.cfg
+        if not reg.solved or reg.fitness < c.odom_min_fitness:
+            return False
+        if reg.inlier_rmse > c.odom_max_rmse or reg.out_of_plane > c.odom_max_out_of_plane:
+            return False
+        # the robot's own limits: a velocity built from a few bad estimates must not carry on
+        if not self._within_limits(*delta_between(self.T_ref_cur, reg.T)):
+            return False
+        if not c.odom_holonomic and off_arc(np.linalg.inv(self.T_ref_cur) @ reg.T) > c.odom_lateral_tolerance:
+            return False
+        dt, dr = self._deviation(reg, guess)
+        if tight:
+            return dt <= c.odom_fallback_translation and dr <= math.radians(c.odom_fallback_rotation)
+        return dt <= c.odom_max_translation and dr <= math.radians(c.odom_max_rotation)
+
+    def _within_limits(self, step_t: float, step_r: float) -> bool:
+        """A frame-to-frame step (m, rad) the robot can make: Odom/MaxSpeed (+ 2 cm) and
+        Odom/MaxTurnRate (+ 2°) over the time since the previous frame."""
+        c = self.cfg
+        return step_t <= 0.02 + c.odom_max_speed * self._period and \
+            step_r <= math.radians(2.0 + c.odom_max_turn_rate * self._period)
+
+    # -- before a loss -----------------------------------------------------------------------------
+    def track_local(self, cur) -> tuple[int, Registration] | None:
+        """Odom/LocalKeyframes: the frame registered against another keyframe near the predicted
+        pose, as the reference would have been (RTAB-Map's odometry tracks against a local map of
+        keyframes, not one): (keyframe id, registration), or None."""
+        c = self.cfg
+        if c.odom_local_keyframes <= 0:
+            return None
+        mem = self.memory
+        predicted = mem.pose(self.ref) @ self.guess()
+        near = []
+        for kf in mem.keyframes:
+            if kf.id == self.ref:
+                continue
+            dt, dr = delta_between(mem.pose(kf.id), predicted)
+            if dt <= c.reloc_radius and dr <= math.radians(c.proximity_angle):
+                near.append((dt + 0.5 * dr, kf.id))
+        near.sort()
+        for _, kid in near[:c.odom_local_keyframes]:
+            guess = np.linalg.inv(mem.pose(kid)) @ predicted
+            reg = mem.verify(cur, mem[kid], guess)
+            if reg is None:
+                continue
+            dt, dr = delta_between(predicted, mem.pose(kid) @ reg.T)
+            if dt <= c.odom_max_translation and dr <= math.radians(c.odom_max_rotation):
+                return kid, reg
+        return None
+
+    def track_features(self, gray: np.ndarray | None) -> tuple[int, Registration] | None:
+        """Odom/FeatureFallback: the motion since the previous frame from tracked corners
+        (replay/slam/flow.py), within Odom/MaxTranslation and Odom/MaxRotation of the prediction
+        and the robot's limits: (reference keyframe, the frame's pose in it), or None."""
+        c = self.cfg
+        if gray is None or self._prev_gray is None or self._prev_depth is None:
+            return None
+        guess = self.guess()
+        step, n = feature_motion(self._prev_gray, self._prev_depth, gray, self.camera, self.odom.T_bc,
+                                 np.linalg.inv(self.T_ref_cur) @ guess, c.vis_max_features, c.vis_min_inliers,
+                                 c.vis_pnp_reprojection_error,
+                                 holonomic=c.odom_holonomic and not c.odom_feature_arc)
+        if step is None:
+            return None
+        T = self.T_ref_cur @ step
+        reg = Registration(T, 0.0, 0.0, 0.0, True)
+        dt, dr = self._deviation(reg, guess)
+        if dt > c.odom_max_translation or dr > math.radians(c.odom_max_rotation) or \
+                not self._within_limits(*planar_delta(step)):
+            return None
+        self.n_feature_steps += 1
+        return self.ref, reg

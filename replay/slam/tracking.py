@@ -46,8 +46,10 @@ class Tracker:
         self.velocity = np.eye(4)            # last frame-to-frame motion (constant-velocity guess)
         self.pose = np.eye(4)
         self.path_m = 0.0                    # distance travelled by the estimate
-        self.n_feature_steps = 0             # frames tracked by Odom/FeatureFallback
+        self.n_feature_steps = 0             # frames tracked by the corners (Odom/FeatureFallback, FeatureCheck)
+        self.n_feature_checks = 0            # dense estimates the corners disagreed with (Odom/FeatureCheck)
         self._last_fitness = 1.0             # fitness of the last tracked frame
+        self._method = config.odom_strategy  # the method that led the last tracking registration
         self._period = 0.0                   # time since the previous frame (s)
         self._prev_gray: np.ndarray | None = None   # the previous frame (Odom/FeatureFallback)
         self._prev_depth: np.ndarray | None = None
@@ -125,6 +127,7 @@ class Tracker:
             # right there, is its fallback
             if self.methods(depth, self._coarse_step)[0] != method:
                 method, fallback = self.cfg.odom_degenerate_strategy, method
+        self._method = method
         tried: list[Registration] = []
 
         def register(init: np.ndarray, meth: str) -> Registration:
@@ -217,6 +220,41 @@ class Tracker:
         c = self.cfg
         return step_t <= 0.02 + c.odom_max_speed * self._period and \
             step_r <= math.radians(2.0 + c.odom_max_turn_rate * self._period)
+
+    def check_features(self, cur, gray: np.ndarray | None, reg: Registration) -> Registration:
+        """Odom/FeatureCheck: the plausible dense estimate ``reg``, or, where the corners tracked
+        from the previous frame move differently, the dense registration from their motion, or
+        their motion itself."""
+        c = self.cfg
+        if not c.odom_feature_check or gray is None or self._prev_gray is None or self._prev_depth is None:
+            return reg
+        guess = self.guess()
+        step, n = feature_motion(self._prev_gray, self._prev_depth, gray, self.camera, self.odom.T_bc,
+                                 np.linalg.inv(self.T_ref_cur) @ guess, c.vis_max_features,
+                                 c.odom_feature_check_inliers, c.vis_pnp_reprojection_error,
+                                 holonomic=c.odom_holonomic and not c.odom_feature_arc)
+        if step is None:
+            return reg
+
+        def agrees(r: Registration) -> bool:
+            dt, dr = delta_between(np.linalg.inv(self.T_ref_cur) @ r.T, step)
+            return dt <= c.odom_feature_check_translation and dr <= math.radians(c.odom_feature_check_rotation)
+
+        if agrees(reg):
+            return reg
+        self.n_feature_checks += 1
+        T = self.T_ref_cur @ step
+        kf = self.memory[self.ref]
+        again = self.odom.register(cur, kf.rgbd, T, self._method)
+        if self.plausible(again, guess) and agrees(again):
+            return again
+        feat = Registration(T, 0.0, 0.0, 0.0, True)
+        dt, dr = self._deviation(feat, guess)
+        if dt > c.odom_max_translation or dr > math.radians(c.odom_max_rotation) or \
+                not self._within_limits(*planar_delta(step)):
+            return reg
+        self.n_feature_steps += 1
+        return feat
 
     # -- before a loss -----------------------------------------------------------------------------
     def track_local(self, cur) -> tuple[int, Registration] | None:

@@ -225,14 +225,16 @@ def test_a_heading_broken_by_a_reset_is_repaired_by_a_loop_found_by_appearance(w
 def test_turning_in_front_of_a_plain_wall_is_tracked_with_the_degenerate_motion_prior(prior, features):
     # bench31/07 starts 0.5 m from a plain wall: every surface in view is that wall, so the
     # registration slides along it; only the motion guess says the robot did not.  The
-    # frame-to-frame feature odometry (Odom/FeatureFallback) holds the turn too.
+    # frame-to-frame feature odometry (Odom/FeatureFallback, with Odom/FeatureCheck) holds the
+    # turn too.
     from recorder.sim.suites import load_scene
 
     spec = load_scene("bench31/07")
     with World(spec, CAMERA) as w:
         w.set_pose(*spec.start)
         slam = Slam(apply_overrides(SlamConfig(), [f"Odom/DegenerateMotionPrior={str(prior).lower()}",
-                                                   f"Odom/FeatureFallback={str(features).lower()}"]),
+                                                   f"Odom/FeatureFallback={str(features).lower()}",
+                                                   f"Odom/FeatureCheck={str(features).lower()}"]),
                     SLAM_CAMERA)
         start, outs = _run(w, slam, [Action.LEFT] * 30 + [None])
         lost = sum(o.tracking == Tracking.LOST for o in outs)
@@ -353,14 +355,15 @@ def test_a_wrong_loop_by_appearance_is_not_closed_until_successive_views_agree(m
 
 
 @pytest.mark.parametrize("overrides,holds", [([], True), (["Odom/Holonomic=false", "Odom/FeatureArc=false"], True),
-                                              (["Odom/FeatureArc=false"], False)])
+                                              (["Odom/FeatureArc=false", "Odom/FeatureCheck=false"], False)])
 def test_a_turn_in_a_corridor_keeps_its_heading_when_steps_must_be_arcs(overrides, holds):
     """bench31/23, 43.8 s into a recorded session: driving down a corridor, then a 90° turn in
     place.  On the turn's first frames the dense registration trades the turn for a sideways
     slide (the corridor constrains sideways motion weakly), and tracking is lost.  The
     frame-to-frame features hold the turn when solved along the arc of a differential drive
     (Odom/FeatureArc, the default), as does Odom/Holonomic false; a free (x, y, yaw) solve
-    trades the turn for a sideways step too, and the heading breaks."""
+    trades the turn for a sideways step too, and the heading breaks (with Odom/FeatureCheck
+    off: on, the corners check the turn's first frames, and it never gets so far)."""
     from recorder.sim.suites import load_scene
 
     with World(load_scene("bench31/23"), CAMERA) as w:
@@ -373,6 +376,30 @@ def test_a_turn_in_a_corridor_keeps_its_heading_when_steps_must_be_arcs(override
         assert lost == 0 and dyaw < 2.0 and dist < 0.05
     else:
         assert lost > 20 and dyaw > 45.0
+
+
+@pytest.mark.parametrize("overrides,holds", [([], True), (["Odom/FeatureCheck=false"], False)])
+def test_turning_back_and_forth_where_a_corridor_opens_keeps_the_heading(overrides, holds):
+    """bench31/24, 190 s into a recorded session: the robot turns left 66° in place where a
+    corridor opens beside it, back 30° and left again.  Every dense frame-to-keyframe estimate
+    of the turn was plausible and wrong: the surfaces fit a 2–5 cm sideways step with hardly
+    any turn, the constant-velocity guess learnt that, and the heading was 19° off after the
+    turns (in the session, 100° after a few more).  The corners tracked from frame to frame
+    see the turn (Odom/FeatureCheck), and the heading holds."""
+    from recorder.sim.suites import load_scene
+
+    L, R, F = Action.LEFT, Action.RIGHT, Action.FORWARD
+    actions = [F, F, F, L, F] + [L] * 21 + [F] + [R] * 10 + [F] * 4 + [R, F] + [L] * 11 + [F] * 4 + [None]
+    with World(load_scene("bench31/24"), CAMERA) as w:
+        assert w.set_pose(1.5850, 6.2527, math.radians(-78.36))
+        slam = Slam(apply_overrides(SlamConfig(), overrides), SLAM_CAMERA)
+        start, outs = _run(w, slam, actions)
+        dist, dyaw = _error(w, start, outs[-1])
+    assert all(o.tracking != Tracking.LOST for o in outs)
+    if holds:
+        assert dyaw < 2.0 and dist < 0.05
+    else:
+        assert dyaw > 10.0
 
 
 @pytest.mark.parametrize("wrong_deg", [90.0, 178.0])

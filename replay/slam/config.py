@@ -115,7 +115,7 @@ class SlamConfig:
                                    "alone, along the arc of a differential drive (y = x tan(yaw / 2)), "
                                    "as with Odom/Holonomic false; false: for x, y and yaw",
                                    key="Odom/FeatureArc")
-    odom_feature_check: bool = param(False, "every tracked frame's dense estimate is checked against the "
+    odom_feature_check: bool = param(True, "every tracked frame's dense estimate is checked against the "
                                      "frame-to-frame motion of Odom/FeatureFallback's corners: where the two "
                                      "differ by more than Odom/FeatureCheckTranslation or "
                                      "Odom/FeatureCheckRotation and the corners agree on at least "
@@ -129,6 +129,8 @@ class SlamConfig:
     odom_feature_check_rotation: float = param(1.0, "Odom/FeatureCheck: largest difference (deg) between the "
                                                "dense and the corners' frame-to-frame turn",
                                                key="Odom/FeatureCheckRotation", range=(0.0, 180.0))
+    odom_feature_check_corners: int = param(500, "Odom/FeatureCheck: corners tracked (the strongest, at least "
+                                            "5 px apart)", key="Odom/FeatureCheckCorners", range=(3, 10000))
     odom_feature_check_inliers: int = param(50, "Odom/FeatureCheck: corners' inliers needed to overrule the "
                                             "dense estimate", key="Odom/FeatureCheckInliers", range=(3, 10000))
     odom_reset_countdown: int = param(0, "restart tracking from the last pose after this many lost "
@@ -141,6 +143,11 @@ class SlamConfig:
                                  key="Vis/MinInliers", range=(3, 10000))
     vis_pnp_reprojection_error: float = param(3.0, "PnP RANSAC reprojection threshold (px)",
                                               key="Vis/PnPReprojError", range=(0.1, 100.0))
+    vis_flow_win_size: int = param(15, "Lucas–Kanade window (px) of the corners tracked from frame to frame "
+                                   "(Odom/FeatureFallback, Odom/FeatureCheck)", key="Vis/CorFlowWinSize",
+                                   range=(3, 101))
+    vis_flow_max_level: int = param(2, "pyramid levels of that tracking above the image",
+                                    key="Vis/CorFlowMaxLevel", range=(0, 8))
     index_shortlist: int = param(8, "loop and relocalisation candidates by appearance: the keyframes "
                                  "the place index of ORB descriptor chunks votes most for "
                                  "(replay/slam/places.py), this many, are matched in full (0: every "

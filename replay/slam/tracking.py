@@ -230,9 +230,10 @@ class Tracker:
             return reg
         guess = self.guess()
         step, n = feature_motion(self._prev_gray, self._prev_depth, gray, self.camera, self.odom.T_bc,
-                                 np.linalg.inv(self.T_ref_cur) @ guess, c.vis_max_features,
+                                 np.linalg.inv(self.T_ref_cur) @ guess, c.odom_feature_check_corners,
                                  c.odom_feature_check_inliers, c.vis_pnp_reprojection_error,
-                                 holonomic=c.odom_holonomic and not c.odom_feature_arc)
+                                 holonomic=c.odom_holonomic and not c.odom_feature_arc,
+                                 win_size=c.vis_flow_win_size, max_level=c.vis_flow_max_level)
         if step is None:
             return reg
 
@@ -295,7 +296,8 @@ class Tracker:
         step, n = feature_motion(self._prev_gray, self._prev_depth, gray, self.camera, self.odom.T_bc,
                                  np.linalg.inv(self.T_ref_cur) @ guess, c.vis_max_features, c.vis_min_inliers,
                                  c.vis_pnp_reprojection_error,
-                                 holonomic=c.odom_holonomic and not c.odom_feature_arc)
+                                 holonomic=c.odom_holonomic and not c.odom_feature_arc,
+                                 win_size=c.vis_flow_win_size, max_level=c.vis_flow_max_level)
         if step is None:
             return None
         T = self.T_ref_cur @ step

@@ -22,7 +22,7 @@ from replay.geometry import matrix_to_se2, se2_to_matrix
 def feature_motion(prev_gray: np.ndarray, prev_depth: np.ndarray, gray: np.ndarray, camera: PinholeCamera,
                    T_bc: np.ndarray, init: np.ndarray, max_corners: int, min_inliers: int,
                    reproj_error: float, holonomic: bool = True, win_size: int = 15,
-                   max_level: int = 2) -> tuple[np.ndarray | None, int]:
+                   max_level: int = 2, depth_edge: float = 0.0) -> tuple[np.ndarray | None, int]:
     """Planar pose (4×4) of the current base_link in the previous one, or None.
 
     Args:
@@ -36,6 +36,8 @@ def feature_motion(prev_gray: np.ndarray, prev_depth: np.ndarray, gray: np.ndarr
         holonomic: False for a differential drive: the step is an arc, solved for its forward
             part and its turn alone (y = x tan(yaw / 2)).
         win_size, max_level: the Lucas–Kanade window (px) and pyramid levels above the image.
+        depth_edge: corners whose 5×5 neighbourhood's depths span more than this fraction of
+            their own depth are left out (0: none).
 
     Returns:
         (transform or None, inliers).  PnP RANSAC picks the inliers; the motion itself is then
@@ -60,6 +62,14 @@ def feature_motion(prev_gray: np.ndarray, prev_depth: np.ndarray, gray: np.ndarr
     v = np.clip(np.round(p0[:, 1]).astype(int), 0, h - 1)
     z = prev_depth[v, u].astype(np.float64)
     ok &= np.isfinite(z) & (z > 0)
+    if depth_edge > 0:
+        # a corner where the depth jumps (an object's outline against the wall behind) is no
+        # point in the world: its pixel moves with neither surface, and its depth is either's
+        d = np.where(np.isfinite(prev_depth) & (prev_depth > 0), prev_depth, 0).astype(np.float32)
+        k = np.ones((5, 5), np.uint8)
+        hi = cv2.dilate(d, k)[v, u]
+        lo = cv2.erode(np.where(d > 0, d, np.float32(1e6)), k)[v, u]
+        ok &= (hi - lo) <= depth_edge * z
     ok &= (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
     if np.count_nonzero(ok) < min_inliers:
         return None, 0

@@ -233,7 +233,8 @@ class Tracker:
                                  np.linalg.inv(self.T_ref_cur) @ guess, c.odom_feature_check_corners,
                                  c.odom_feature_check_inliers, c.vis_pnp_reprojection_error,
                                  holonomic=c.odom_holonomic and not c.odom_feature_arc,
-                                 win_size=c.vis_flow_win_size, max_level=c.vis_flow_max_level)
+                                 win_size=c.vis_flow_win_size, max_level=c.vis_flow_max_level,
+                                 depth_edge=c.odom_feature_depth_edge)
         if step is None:
             return reg
 
@@ -297,7 +298,8 @@ class Tracker:
                                  np.linalg.inv(self.T_ref_cur) @ guess, c.vis_max_features, c.vis_min_inliers,
                                  c.vis_pnp_reprojection_error,
                                  holonomic=c.odom_holonomic and not c.odom_feature_arc,
-                                 win_size=c.vis_flow_win_size, max_level=c.vis_flow_max_level)
+                                 win_size=c.vis_flow_win_size, max_level=c.vis_flow_max_level,
+                                 depth_edge=c.odom_feature_depth_edge)
         if step is None:
             return None
         T = self.T_ref_cur @ step

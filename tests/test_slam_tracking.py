@@ -402,6 +402,34 @@ def test_turning_back_and_forth_where_a_corridor_opens_keeps_the_heading(overrid
         assert dyaw > 10.0
 
 
+def test_corners_on_depth_outlines_are_left_out_of_the_frame_to_frame_motion():
+    """bench31/31, 38 s into a recorded session: driving straight into a room of plain walls.
+    The strongest corners are outlines (a cabinet against the wall, the doorway's edge), which
+    move with neither surface: the corners' turn summed to 7° over 1.5 s of driving straight.
+    Left out (Odom/FeatureDepthEdge), the rest sum to under half of that."""
+    import cv2
+
+    from recorder.sim.suites import load_scene
+    from replay.geometry import base_to_camera_optical
+    from replay.slam.flow import feature_motion
+
+    T_bc = base_to_camera_optical(1.25)
+    with World(load_scene("bench31/31"), CAMERA) as w:
+        assert w.set_pose(11.8331, 4.7930, math.radians(-104.302))
+        frames = []
+        for _ in range(16):
+            rgb, depth = w.render()
+            frames.append((cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), depth))
+            w.step(Action.FORWARD)
+    turn = {}
+    for edge in (0.0, SlamConfig().odom_feature_depth_edge):
+        steps = [feature_motion(g0, d0, g1, SLAM_CAMERA, T_bc, np.eye(4), 500, 20, 3.0, holonomic=False,
+                                depth_edge=edge)[0] for (g0, d0), (g1, _) in zip(frames, frames[1:])]
+        assert all(s is not None for s in steps)
+        turn[edge] = abs(sum(math.degrees(matrix_to_se2(s)[2]) for s in steps))
+    assert turn[0.0] > 5.0 and turn[SlamConfig().odom_feature_depth_edge] < 0.5 * turn[0.0]
+
+
 @pytest.mark.parametrize("wrong_deg", [90.0, 178.0])
 def test_consistent_loops_switch_off_a_wrong_relocalisation_the_graph_cannot_hold(wrong_deg):
     """A relocalisation after a long loss put the rest of the chain turned round (a corridor

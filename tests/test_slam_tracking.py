@@ -406,7 +406,8 @@ def test_corners_on_depth_outlines_are_left_out_of_the_frame_to_frame_motion():
     """bench31/31, 38 s into a recorded session: driving straight into a room of plain walls.
     The strongest corners are outlines (a cabinet against the wall, the doorway's edge), which
     move with neither surface: the corners' turn summed to 7° over 1.5 s of driving straight.
-    Left out (Odom/FeatureDepthEdge), the rest sum to under half of that."""
+    Left out (Odom/FeatureDepthEdge 0.1; off by default, docs/slam.md), the rest sum to under
+    half of that."""
     import cv2
 
     from recorder.sim.suites import load_scene
@@ -422,12 +423,12 @@ def test_corners_on_depth_outlines_are_left_out_of_the_frame_to_frame_motion():
             frames.append((cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), depth))
             w.step(Action.FORWARD)
     turn = {}
-    for edge in (0.0, SlamConfig().odom_feature_depth_edge):
+    for edge in (0.0, 0.1):
         steps = [feature_motion(g0, d0, g1, SLAM_CAMERA, T_bc, np.eye(4), 500, 20, 3.0, holonomic=False,
                                 depth_edge=edge)[0] for (g0, d0), (g1, _) in zip(frames, frames[1:])]
         assert all(s is not None for s in steps)
         turn[edge] = abs(sum(math.degrees(matrix_to_se2(s)[2]) for s in steps))
-    assert turn[0.0] > 5.0 and turn[SlamConfig().odom_feature_depth_edge] < 0.5 * turn[0.0]
+    assert turn[0.0] > 5.0 and turn[0.1] < 0.5 * turn[0.0]
 
 
 @pytest.mark.parametrize("wrong_deg", [90.0, 178.0])

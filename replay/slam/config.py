@@ -115,7 +115,7 @@ class SlamConfig:
                                    "alone, along the arc of a differential drive (y = x tan(yaw / 2)), "
                                    "as with Odom/Holonomic false; false: for x, y and yaw",
                                    key="Odom/FeatureArc")
-    odom_feature_depth_edge: float = param(0.1, "Odom/FeatureFallback and Odom/FeatureCheck leave out corners "
+    odom_feature_depth_edge: float = param(0.0, "Odom/FeatureFallback and Odom/FeatureCheck leave out corners "
                                            "whose 5×5 neighbourhood's depths span more than this fraction of "
                                            "their own depth: an outline against what lies behind it moves "
                                            "with neither surface (0 = keep all)",
@@ -128,15 +128,15 @@ class SlamConfig:
                                      "corners' motion, and takes the corners' motion if that disagrees too "
                                      "(a turn in place that the surfaces of a corridor fit as a sideways "
                                      "step)", key="Odom/FeatureCheck")
-    odom_feature_check_translation: float = param(0.03, "Odom/FeatureCheck: largest difference (m) between the "
+    odom_feature_check_translation: float = param(0.02, "Odom/FeatureCheck: largest difference (m) between the "
                                                   "dense and the corners' frame-to-frame step",
                                                   key="Odom/FeatureCheckTranslation", range=(0.0, None))
-    odom_feature_check_rotation: float = param(1.5, "Odom/FeatureCheck: largest difference (deg) between the "
+    odom_feature_check_rotation: float = param(1.0, "Odom/FeatureCheck: largest difference (deg) between the "
                                                "dense and the corners' frame-to-frame turn",
                                                key="Odom/FeatureCheckRotation", range=(0.0, 180.0))
     odom_feature_check_corners: int = param(500, "Odom/FeatureCheck: corners tracked (the strongest, at least "
                                             "5 px apart)", key="Odom/FeatureCheckCorners", range=(3, 10000))
-    odom_feature_check_inliers: int = param(40, "Odom/FeatureCheck: corners' inliers needed to overrule the "
+    odom_feature_check_inliers: int = param(50, "Odom/FeatureCheck: corners' inliers needed to overrule the "
                                             "dense estimate", key="Odom/FeatureCheckInliers", range=(3, 10000))
     odom_reset_countdown: int = param(0, "restart tracking from the last pose after this many lost "
                                       "frames (0 = stay lost until relocalised)",

@@ -114,39 +114,22 @@ def _planar_refine(base: np.ndarray, pixels: np.ndarray, camera: PinholeCamera, 
 
     p = np.array(init if holonomic else (init[0], init[2]), dtype=np.float64)
     eps = 1e-5
-    n = len(p)
     for _ in range(iterations):
-        # the residuals at p and at p + eps along each parameter, in one projection
-        probes = [pose(p)] + [pose(p + eps * np.eye(n)[k]) for k in range(n)]
-        res = _residuals_many(np.array(probes), base, pixels, camera, T_bc)
-        r = res[0]
-        J = ((res[1:] - r) / eps).T
+        r = _residuals(pose(p), base, pixels, camera, T_bc).ravel()
+        J = np.empty((len(r), len(p)))
+        for k in range(len(p)):
+            d = np.zeros(len(p))
+            d[k] = eps
+            J[:, k] = (_residuals(pose(p + d), base, pixels, camera, T_bc).ravel() - r) / eps
         a = np.abs(r)
         wts = np.where(a <= huber, 1.0, huber / np.maximum(a, 1e-12))
         H = J.T @ (J * wts[:, None])
         g = J.T @ (wts * r)
         try:
-            step = np.linalg.solve(H + 1e-9 * np.eye(n), -g)
+            step = np.linalg.solve(H + 1e-9 * np.eye(len(p)), -g)
         except np.linalg.LinAlgError:
             break
         p = p + step
         if np.all(np.abs(step) < 1e-7):
             break
     return pose(p)
-
-
-def _residuals_many(xs: np.ndarray, base: np.ndarray, pixels: np.ndarray, camera: PinholeCamera,
-                    T_bc: np.ndarray) -> np.ndarray:
-    """Flattened residuals (K, 2N) of the points at each of K poses ``xs`` (K, 3)."""
-    c, s = np.cos(xs[:, 2])[:, None], np.sin(xs[:, 2])[:, None]
-    dx, dy = base[None, :, 0] - xs[:, 0:1], base[None, :, 1] - xs[:, 1:2]
-    cx, cy = c * dx + s * dy, -s * dx + c * dy
-    R, t = T_bc[:3, :3], T_bc[:3, 3]
-    # into the optical frame: Rᵀ (p - t), written out per axis
-    px, py, pz = cx - t[0], cy - t[1], base[None, :, 2] - t[2]
-    ox = px * R[0, 0] + py * R[1, 0] + pz * R[2, 0]
-    oy = px * R[0, 1] + py * R[1, 1] + pz * R[2, 1]
-    oz = np.maximum(px * R[0, 2] + py * R[1, 2] + pz * R[2, 2], 1e-6)
-    u = camera.fx * ox / oz + camera.cx - pixels[None, :, 0]
-    v = camera.fy * oy / oz + camera.cy - pixels[None, :, 1]
-    return np.stack([u, v], axis=2).reshape(len(xs), -1)

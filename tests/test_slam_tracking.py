@@ -266,6 +266,23 @@ def _planar_config(*extra: str) -> SlamConfig:
                                           "Odom/DepthOutlierTrunc=0.3", "Odom/DepthHuberDelta=0.2", *extra])
 
 
+def test_the_monocular_planar_odometry_drives_straight_only_without_the_feature_check(world):
+    """The monocular defaults turn Odom/FeatureCheck off: the corners' forward motion is noisier
+    than planar_intensity's, and where the two differ by 2 cm the check takes the corners'."""
+    from replay.slam.config import MONO_DEFAULTS
+
+    assert MONO_DEFAULTS["Odom/FeatureCheck"] is False
+    x0, y0, _ = world.spec.start
+    drift = {}
+    for check in (True, False):
+        world.set_pose(x0, y0, _open_heading(world, 1.0))
+        slam = Slam(_planar_config("RGBD/LoopClosure=false", f"Odom/FeatureCheck={str(check).lower()}"),
+                    SLAM_CAMERA)
+        start, outs = _run(world, slam, [Action.FORWARD] * 40 + [None])
+        drift[check] = _error(world, start, outs[-1])[0]
+    assert drift[False] < 0.03 < drift[True]
+
+
 def _wobbly(depth: np.ndarray, k: int) -> np.ndarray:
     """Depth as a network gets it wrong: each frame off by its own smooth factor of up to ±6 %."""
     h, w = depth.shape
@@ -279,7 +296,7 @@ def _wobbly(depth: np.ndarray, k: int) -> np.ndarray:
 def test_planar_photometric_odometry_tracks_a_drive_and_a_turn_on_sensor_or_wobbly_depth(world, wobble):
     x0, y0, _ = world.spec.start
     world.set_pose(x0, y0, _open_heading(world, 1.0))
-    slam = Slam(_planar_config("RGBD/LoopClosure=false"), SLAM_CAMERA)
+    slam = Slam(_planar_config("RGBD/LoopClosure=false", "Odom/FeatureCheck=false"), SLAM_CAMERA)
     T0 = np.linalg.inv(se2_to_matrix(*world.pose))
     errors = []
     for k, a in enumerate([Action.FORWARD] * 40 + [Action.LEFT] * 60 + [None]):

@@ -247,6 +247,9 @@ class SlamConfig:
 # - grid: a floor point whose depth is short by a fraction e is placed e × mount_height above
 #   the floor (0.05 m at 4 % with the camera at 1.25 m), so at RGB-D's floor band the floor
 #   fills with obstacles (tools/mono_floor.py measures the rate).
+# - Odom/FeatureCheck: the corners' forward motion is noisier than the photometric alignment's;
+#   planar_intensity with the check drifted 12.3 cm over a 1 m drive on sensor depth, 0.8 cm
+#   without (tests/test_slam_tracking.py), and corners lifted by predicted depth are worse.
 MONO_DEFAULTS = {
     "Odom/Strategy": "planar_intensity",
     "Odom/DepthOutlierTrunc": 0.3,
@@ -254,6 +257,7 @@ MONO_DEFAULTS = {
     "Grid/MinGroundHeight": 0.3,
     "Grid/OccupiedRatio": 1.0,
     "Grid/DepthEdgeStep": 0.1,
+    "Odom/FeatureCheck": False,
 }
 
 

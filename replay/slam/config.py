@@ -263,4 +263,4 @@ MONO_DEFAULTS = {
 
 def mono_overrides(prefix: str = "") -> list[str]:
     """:data:`MONO_DEFAULTS` as override strings (``prefix`` ``slam.`` for the recorder's tree)."""
-    return [f"{prefix}{k}={v!r}" for k, v in MONO_DEFAULTS.items()]
+    return [f"{prefix}{k}={str(v).lower() if isinstance(v, bool) else repr(v)}" for k, v in MONO_DEFAULTS.items()]

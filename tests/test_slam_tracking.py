@@ -266,21 +266,19 @@ def _planar_config(*extra: str) -> SlamConfig:
                                           "Odom/DepthOutlierTrunc=0.3", "Odom/DepthHuberDelta=0.2", *extra])
 
 
-def test_the_monocular_planar_odometry_drives_straight_only_without_the_feature_check(world):
-    """The monocular defaults turn Odom/FeatureCheck off: the corners' forward motion is noisier
-    than planar_intensity's, and where the two differ by 2 cm the check takes the corners'."""
-    from replay.slam.config import MONO_DEFAULTS
-
-    assert MONO_DEFAULTS["Odom/FeatureCheck"] is False
+def test_the_feature_check_does_not_trust_the_corners_forward_motion_over_the_dense_estimate(world):
+    """The corners' forward motion is noisier than a dense estimate's.  Checked at 2 cm
+    (Odom/FeatureCheckTranslation), the check took it over planar_intensity's where the two
+    differed, and a 1 m drive ended 12 cm off; at the default the turn alone is checked."""
     x0, y0, _ = world.spec.start
     drift = {}
-    for check in (True, False):
+    for name, extra in (("2 cm", ["Odom/FeatureCheckTranslation=0.02"]), ("default", []),
+                        ("off", ["Odom/FeatureCheck=false"])):
         world.set_pose(x0, y0, _open_heading(world, 1.0))
-        slam = Slam(_planar_config("RGBD/LoopClosure=false", f"Odom/FeatureCheck={str(check).lower()}"),
-                    SLAM_CAMERA)
+        slam = Slam(_planar_config("RGBD/LoopClosure=false", *extra), SLAM_CAMERA)
         start, outs = _run(world, slam, [Action.FORWARD] * 40 + [None])
-        drift[check] = _error(world, start, outs[-1])[0]
-    assert drift[False] < 0.03 < drift[True]
+        drift[name] = _error(world, start, outs[-1])[0]
+    assert drift["2 cm"] > 0.05 and drift["default"] < 0.03 and drift["off"] < 0.03
 
 
 def _wobbly(depth: np.ndarray, k: int) -> np.ndarray:
@@ -414,7 +412,8 @@ def test_turning_back_and_forth_where_a_corridor_opens_keeps_the_heading(overrid
         dist, dyaw = _error(w, start, outs[-1])
     assert all(o.tracking != Tracking.LOST for o in outs)
     if holds:
-        assert dyaw < 2.0 and dist < 0.05
+        # the check looks at the turn alone (Odom/FeatureCheckTranslation): some of the slide stays
+        assert dyaw < 2.0 and dist < 0.1
     else:
         assert dyaw > 10.0
 

@@ -128,8 +128,11 @@ class SlamConfig:
                                      "corners' motion, and takes the corners' motion if that disagrees too "
                                      "(a turn in place that the surfaces of a corridor fit as a sideways "
                                      "step)", key="Odom/FeatureCheck")
-    odom_feature_check_translation: float = param(0.02, "Odom/FeatureCheck: largest difference (m) between the "
-                                                  "dense and the corners' frame-to-frame step",
+    odom_feature_check_translation: float = param(0.1, "Odom/FeatureCheck: largest difference (m) between the "
+                                                  "dense and the corners' frame-to-frame step (0.1, "
+                                                  "Odom/MaxTranslation: in effect the turn alone is "
+                                                  "checked; the corners' forward motion is noisier than "
+                                                  "the dense estimate's)",
                                                   key="Odom/FeatureCheckTranslation", range=(0.0, None))
     odom_feature_check_rotation: float = param(1.0, "Odom/FeatureCheck: largest difference (deg) between the "
                                                "dense and the corners' frame-to-frame turn",

@@ -226,15 +226,10 @@ class Tracker:
         from the previous frame move differently, the dense registration from their motion, or
         their motion itself."""
         c = self.cfg
-        if not c.odom_feature_check or gray is None or self._prev_gray is None or self._prev_depth is None:
+        if not c.odom_feature_check:
             return reg
         guess = self.guess()
-        step, n = feature_motion(self._prev_gray, self._prev_depth, gray, self.camera, self.odom.T_bc,
-                                 np.linalg.inv(self.T_ref_cur) @ guess, c.odom_feature_check_corners,
-                                 c.odom_feature_check_inliers, c.vis_pnp_reprojection_error,
-                                 holonomic=c.odom_holonomic and not c.odom_feature_arc,
-                                 win_size=c.vis_flow_win_size, max_level=c.vis_flow_max_level,
-                                 depth_edge=c.odom_feature_depth_edge)
+        step = self._corner_step(gray, c.odom_feature_check_corners, c.odom_feature_check_inliers)
         if step is None:
             return reg
 
@@ -245,18 +240,37 @@ class Tracker:
         if agrees(reg):
             return reg
         self.n_feature_checks += 1
-        T = self.T_ref_cur @ step
         kf = self.memory[self.ref]
-        again = self.odom.register(cur, kf.rgbd, T, self._method)
+        again = self.odom.register(cur, kf.rgbd, self.T_ref_cur @ step, self._method)
         if self.plausible(again, guess) and agrees(again):
             return again
-        feat = Registration(T, 0.0, 0.0, 0.0, True)
-        dt, dr = self._deviation(feat, guess)
+        return self._corner_registration(step, guess) or reg
+
+    def _corner_step(self, gray: np.ndarray | None, corners: int, inliers: int) -> np.ndarray | None:
+        """The motion since the previous frame from corners tracked into this one
+        (replay/slam/flow.py, from the constant-velocity guess), or None."""
+        c = self.cfg
+        if gray is None or self._prev_gray is None or self._prev_depth is None:
+            return None
+        step, _ = feature_motion(self._prev_gray, self._prev_depth, gray, self.camera, self.odom.T_bc,
+                                 np.linalg.inv(self.T_ref_cur) @ self.guess(), corners, inliers,
+                                 c.vis_pnp_reprojection_error,
+                                 holonomic=c.odom_holonomic and not c.odom_feature_arc,
+                                 win_size=c.vis_flow_win_size, max_level=c.vis_flow_max_level,
+                                 depth_edge=c.odom_feature_depth_edge)
+        return step
+
+    def _corner_registration(self, step: np.ndarray, guess: np.ndarray) -> Registration | None:
+        """The frame at the corners' ``step`` from the previous one, or None beyond
+        Odom/MaxTranslation and Odom/MaxRotation of the prediction or the robot's limits."""
+        c = self.cfg
+        reg = Registration(self.T_ref_cur @ step, 0.0, 0.0, 0.0, True)
+        dt, dr = self._deviation(reg, guess)
         if dt > c.odom_max_translation or dr > math.radians(c.odom_max_rotation) or \
                 not self._within_limits(*planar_delta(step)):
-            return reg
+            return None
         self.n_feature_steps += 1
-        return feat
+        return reg
 
     # -- before a loss -----------------------------------------------------------------------------
     def track_local(self, cur) -> tuple[int, Registration] | None:
@@ -290,23 +304,6 @@ class Tracker:
         """Odom/FeatureFallback: the motion since the previous frame from tracked corners
         (replay/slam/flow.py), within Odom/MaxTranslation and Odom/MaxRotation of the prediction
         and the robot's limits: (reference keyframe, the frame's pose in it), or None."""
-        c = self.cfg
-        if gray is None or self._prev_gray is None or self._prev_depth is None:
-            return None
-        guess = self.guess()
-        step, n = feature_motion(self._prev_gray, self._prev_depth, gray, self.camera, self.odom.T_bc,
-                                 np.linalg.inv(self.T_ref_cur) @ guess, c.vis_max_features, c.vis_min_inliers,
-                                 c.vis_pnp_reprojection_error,
-                                 holonomic=c.odom_holonomic and not c.odom_feature_arc,
-                                 win_size=c.vis_flow_win_size, max_level=c.vis_flow_max_level,
-                                 depth_edge=c.odom_feature_depth_edge)
-        if step is None:
-            return None
-        T = self.T_ref_cur @ step
-        reg = Registration(T, 0.0, 0.0, 0.0, True)
-        dt, dr = self._deviation(reg, guess)
-        if dt > c.odom_max_translation or dr > math.radians(c.odom_max_rotation) or \
-                not self._within_limits(*planar_delta(step)):
-            return None
-        self.n_feature_steps += 1
-        return self.ref, reg
+        step = self._corner_step(gray, self.cfg.vis_max_features, self.cfg.vis_min_inliers)
+        reg = None if step is None else self._corner_registration(step, self.guess())
+        return None if reg is None else (self.ref, reg)

@@ -134,7 +134,7 @@ class SlamConfig:
                                                   "checked; the corners' forward motion is noisier than "
                                                   "the dense estimate's)",
                                                   key="Odom/FeatureCheckTranslation", range=(0.0, None))
-    odom_feature_check_rotation: float = param(1.0, "Odom/FeatureCheck: largest difference (deg) between the "
+    odom_feature_check_rotation: float = param(2.0, "Odom/FeatureCheck: largest difference (deg) between the "
                                                "dense and the corners' frame-to-frame turn",
                                                key="Odom/FeatureCheckRotation", range=(0.0, 180.0))
     odom_feature_check_corners: int = param(500, "Odom/FeatureCheck: corners tracked (the strongest, at least "

@@ -47,7 +47,6 @@ class Tracker:
         self.pose = np.eye(4)
         self.path_m = 0.0                    # distance travelled by the estimate
         self.n_feature_steps = 0             # frames tracked by the corners (Odom/FeatureFallback, FeatureCheck)
-        self.n_feature_checks = 0            # dense estimates the corners disagreed with (Odom/FeatureCheck)
         self._last_fitness = 1.0             # fitness of the last tracked frame
         self._method = config.odom_strategy  # the method that led the last tracking registration
         self._period = 0.0                   # time since the previous frame (s)
@@ -239,7 +238,6 @@ class Tracker:
 
         if agrees(reg):
             return reg
-        self.n_feature_checks += 1
         kf = self.memory[self.ref]
         again = self.odom.register(cur, kf.rgbd, self.T_ref_cur @ step, self._method)
         if self.plausible(again, guess) and agrees(again):

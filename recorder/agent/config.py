@@ -61,6 +61,9 @@ class PlannerConfig:
                                 range=(0.0, 2.0))
     clearance: float = param(0.05, "extra distance kept from obstacles beyond robot_radius (m)",
                              range=(0.0, 1.0))
+    band_detour: float = param(1.5, "a narrower clearance band's path is taken when the wider band's "
+                               "costs more than this times its cost (1: the shortest path; a large "
+                               "value: the widest band with a path)", range=(1.0, None))
     heuristic_weight: float = param(0.98, "Theta* heuristic = this × grid distance to goal; "
                                     "1 is fastest, 1/1.0824 never overestimates a straight line",
                                     range=(0.5, 1.0))

@@ -191,18 +191,34 @@ class Explorer:
         self.blacklist_why.append(why)
 
     def _plan_to(self, pose, goal) -> Plan:
-        """A path with the widest clearance that has one."""
+        """The path of the widest clearance band that has one, unless a narrower band's costs
+        less by the factor ``planner.band_detour``: the margin is a preference, not worth any
+        detour (as move_base's inflation cost is a price, not a wall).  Taking the first band
+        with a path, the pooled map's detour won over the SLAM map's doorway: bench31/27
+        (orient, seed 0) drove 12 m round the north of the flat toward a goal 7 m away by the
+        doorway the body fits through, until at 197 s the detour closed too (23 m) and it
+        turned back across the flat.  A narrower band is planned only when it could win: no
+        path is shorter than the straight line."""
         plan = Plan.none("no planning map")
+        best: Plan | None = None
+        factor = self.pcfg.band_detour
+        bound = math.dist(pose[:2], goal)
         for band in range(len(self._pmaps)):
-            plan = self.planner.plan(self._pmap(band), pose[:2], goal)
-            if not plan.ok and plan.reason == "start in obstacle":
-                # SLAM put an obstacle under the robot; the footprint cannot be occupied.
-                g, infl = self._bands[band]
-                cleared = clear_disk(g, pose[0], pose[1], self.pcfg.robot_radius)
-                self._pmaps[band] = pm = PlanningMap(cleared, infl, self.pcfg.unknown_cost)
-                plan = self.planner.plan(pm, pose[:2], goal)
-            if plan.ok:
-                return plan
+            if best is not None and best.cost <= factor * bound:
+                break
+            plan = self._plan_band(band, pose, goal)
+            if plan.ok and (best is None or best.cost > factor * plan.cost):
+                best = plan
+        return best if best is not None else plan
+
+    def _plan_band(self, band: int, pose, goal) -> Plan:
+        plan = self.planner.plan(self._pmap(band), pose[:2], goal)
+        if not plan.ok and plan.reason == "start in obstacle":
+            # SLAM put an obstacle under the robot; the footprint cannot be occupied.
+            g, infl = self._bands[band]
+            cleared = clear_disk(g, pose[0], pose[1], self.pcfg.robot_radius)
+            self._pmaps[band] = pm = PlanningMap(cleared, infl, self.pcfg.unknown_cost)
+            plan = self.planner.plan(pm, pose[:2], goal)
         return plan
 
     def _evaluate(self, pose, t: float) -> None:

@@ -314,6 +314,48 @@ def test_paths_keep_the_clearance_margin_where_there_is_room_and_use_narrow_door
     assert _clearance(wide, ex._plan_to((*start, 0.0), goal).points) < pcfg.robot_radius + pcfg.clearance - 0.025
 
 
+def two_door_map(wide_at: float) -> OccupancyGrid:
+    """Two rooms, 0.05 m cells, 5 m × 6 m, split by a wall at x = 2.0 m with a 0.45 m doorway
+    at y = 1 m (the body fits, the clearance margin does not) and a 1.0 m opening centred at
+    y = ``wide_at``."""
+    d = np.full((120, 100), FREE, np.int8)
+    d[0:2, :] = d[-2:, :] = OCCUPIED
+    d[:, 0:2] = d[:, -2:] = OCCUPIED
+    d[:, 40:42] = OCCUPIED
+    d[16:25, 40:42] = FREE                   # 0.45 m, centred at y = 1.0 m
+    c = int(round(wide_at / 0.05))
+    d[c - 10:c + 10, 40:42] = FREE           # 1.0 m
+    return OccupancyGrid(d, 0.05, (0.0, 0.0))
+
+
+def _crosses_wall_at(path) -> float:
+    """y where the path crosses x = 2.025 m (the wall's middle)."""
+    for (x0, y0), (x1, y1) in zip(path, path[1:]):
+        if (x0 - 2.025) * (x1 - 2.025) <= 0 and x0 != x1:
+            return y0 + (y1 - y0) * (2.025 - x0) / (x1 - x0)
+    raise AssertionError("the path does not cross the wall")
+
+
+@pytest.mark.parametrize("variant", ["base", "orient"])
+def test_the_clearance_margin_is_not_worth_a_long_detour(variant):
+    start, goal = (1.0, 1.0), (3.0, 1.0)
+    far = two_door_map(5.0)       # round by the wide opening: ~10 m against 2 m by the doorway
+    near = two_door_map(2.0)      # round by the wide opening: ~2.6 m
+    cases = [(far, PlannerConfig(), 1.0), (far, PlannerConfig(band_detour=1e6), 5.0),
+             (near, PlannerConfig(), 2.0)]
+    for grid, pcfg, crossing in cases:
+        ex = Explorer(variant_explore(variant), pcfg, FollowerConfig(look_around=False), TURN)
+        ex.step(grid, (*start, 0.0), True, 0.0)
+        plan = ex._plan_to((*start, 0.0), goal)
+        assert plan.ok
+        assert _crosses_wall_at(plan.points) == pytest.approx(crossing, abs=0.3)
+        if crossing == 1.0:
+            assert plan.length < 2.5
+            assert _clearance(grid, plan.points) >= pcfg.robot_radius - grid.resolution / 2
+        else:
+            assert _clearance(grid, plan.points) >= pcfg.robot_radius + pcfg.clearance - grid.resolution / 2
+
+
 def test_explorer_is_deterministic():
     def run():
         ex = Explorer(variant_explore("orient"), follower=FollowerConfig(look_around=True))

@@ -149,6 +149,13 @@ def test_summary_counts_losses_finished_and_finish_time_per_run():
     assert s["finished"] == pytest.approx((1 + 2) / 2)
     assert s["finish_time_s"] == pytest.approx((100 + 240 + 120 + 200) / 4)
     assert s["n_scenes"] == 2 and s["n_repeats"] == 2
+    # a scene run more often than another (seed 0 on every scene, more seeds on some): each
+    # scene's mean over its own repeats, summed; not divided by the largest repeat count
+    rows += [row("a", "base", 2, False, None, 4), row("c", "base", 0, True, 50, 1)]
+    s = summarize(rows)["base"]
+    assert s["finished"] == pytest.approx(2 / 3 + 1 / 2 + 1)
+    assert s["losses"] == pytest.approx((2 + 1 + 4) / 3 + (3 + 0) / 2 + 1)
+    assert s["n_scenes"] == 3
 
 
 def test_a_report_is_produced_for_logs_of_two_variants(tmp_path):

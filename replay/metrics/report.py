@@ -93,19 +93,27 @@ def summarize(rows: list[dict]) -> dict:
     for key in sorted(groups, key=lambda k: _variant_key(groups[k][0]["variant"]) + (k,)):
         g = groups[key]
         by_seed: dict[int, list[dict]] = defaultdict(list)
+        by_scene: dict[str, list[dict]] = defaultdict(list)
         for r in g:
             by_seed[r["seed"]].append(r)
+            by_scene[r["scene"]].append(r)
         runs = list(by_seed.values())
         # an unfinished session did not finish within the length it was given
         finish = [r["finish_time_s"] if r["finished"] else r.get("planned_s", r["duration_s"]) for r in g
                   if r["finished"] is not None]   # None: no true map to finish against
-        known = [[r for r in run if r["finished"] is not None] for run in runs]
+        # one run over the scene set: each scene's mean over its own repeats, summed over scenes.
+        # With every scene run as often, that is the mean over repeats of each run's sum; a sweep
+        # whose scenes have different repeat counts (seed 0 on all, more seeds on some) was
+        # divided by the largest count before (12.33 of 31 scenes finished where 25 of 31 seed 0
+        # runs and 6 of 13 for each further seed had)
+        known = [[r for r in rows_ if r["finished"] is not None] for rows_ in by_scene.values()]
+        known = [k for k in known if k]
         entry = {
             "variant": g[0]["variant"], "label": g[0]["label"], "group": g[0].get("group", g[0]["label"]),
             "mode": g[0]["mode"],
             "n_sessions": len(g), "n_scenes": len({r["scene"] for r in g}), "n_repeats": len(runs),
-            "losses": float(np.mean([sum(r["losses"] for r in run) for run in runs])),
-            "finished": float(np.mean([sum(bool(r["finished"]) for r in run) for run in known]))
+            "losses": float(sum(np.mean([r["losses"] for r in rows_]) for rows_ in by_scene.values())),
+            "finished": float(sum(np.mean([bool(r["finished"]) for r in k]) for k in known))
             if finish else None,
             "finish_time_s": float(np.mean(finish)) if finish else None,
             "map_iou": _mean([r["map_iou"] for r in g]),

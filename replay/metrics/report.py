@@ -92,12 +92,9 @@ def summarize(rows: list[dict]) -> dict:
     out = {}
     for key in sorted(groups, key=lambda k: _variant_key(groups[k][0]["variant"]) + (k,)):
         g = groups[key]
-        by_seed: dict[int, list[dict]] = defaultdict(list)
         by_scene: dict[str, list[dict]] = defaultdict(list)
         for r in g:
-            by_seed[r["seed"]].append(r)
             by_scene[r["scene"]].append(r)
-        runs = list(by_seed.values())
         # an unfinished session did not finish within the length it was given
         finish = [r["finish_time_s"] if r["finished"] else r.get("planned_s", r["duration_s"]) for r in g
                   if r["finished"] is not None]   # None: no true map to finish against
@@ -111,7 +108,7 @@ def summarize(rows: list[dict]) -> dict:
         entry = {
             "variant": g[0]["variant"], "label": g[0]["label"], "group": g[0].get("group", g[0]["label"]),
             "mode": g[0]["mode"],
-            "n_sessions": len(g), "n_scenes": len({r["scene"] for r in g}), "n_repeats": len(runs),
+            "n_sessions": len(g), "n_scenes": len(by_scene), "n_repeats": len({r["seed"] for r in g}),
             "losses": float(sum(np.mean([r["losses"] for r in rows_]) for rows_ in by_scene.values())),
             "finished": float(sum(np.mean([bool(r["finished"]) for r in k]) for k in known))
             if finish else None,

@@ -135,6 +135,35 @@ def test_a_point_just_reached_is_not_turned_back_to_when_a_tick_forward_leaves_i
     assert len(turns) <= 2, turns      # toward (0.5, -1.4), then north; never back
 
 
+def test_two_near_equal_routes_that_flip_with_each_tick_forward_do_not_turn_it_back_and_forth():
+    # bench31/26, SLAM, seed 2, 66-77 s: in the inflation zone at (2.05, -0.57) the planner's
+    # path went north by (2.10, -0.40) while the robot turned, and straight to (1.90, -0.20)
+    # after each tick forward, one route in both cases.  Steering to whichever came first turned
+    # it 35° right, a tick forward, 35° left, a tick forward...: seven reversals in 10 s.
+    goal = (-0.8, 1.5)
+    north = [(2.10, -0.40), (0.50, 0.20), (0.30, 1.40), goal]
+    direct = [(2.10, -0.50), (1.90, -0.20), (0.60, 0.10), (0.30, 0.90), (0.30, 1.40), goal]
+    f = follower(look_around=False)
+    x, y, yaw = 2.05, -0.57, math.radians(99.0)
+    a, reversals, turn = Action.STAY, 0, None
+    for k in range(150):
+        a = f.step(k * DT, (x, y, yaw), True, [(x, y)] + (direct if a == Action.FORWARD else north))
+        if a == Action.FORWARD:
+            x, y = x + 0.025 * math.cos(yaw), y + 0.025 * math.sin(yaw)
+        elif a in (Action.LEFT, Action.RIGHT):
+            yaw = wrap_angle(yaw + TURN * DT * (1 if a == Action.LEFT else -1))
+            reversals += turn is not None and a != turn
+            turn = a
+        if x < 1.2:
+            break
+    assert x < 1.2, (k, x, y, reversals)   # 0.9 m on its way west within 15 s
+    assert reversals <= 1, reversals
+    # a point it drives to is dropped when the new path leaves it: an obstacle found ahead
+    f = follower(look_around=False)
+    assert f.step(0.0, (0, 0, 0), True, [(0, 0), (1.0, 0.0), (2.0, 0.0)]) == Action.FORWARD
+    assert f.step(0.1, (0.025, 0, 0), True, [(0.025, 0), (0.3, 0.6), (2.0, 0.0)]) == Action.LEFT
+
+
 def test_follower_stays_without_a_path_and_at_the_goal():
     f = follower(look_around=False)
     assert f.step(0.0, (0, 0, 0), True, []) == Action.STAY

@@ -15,6 +15,28 @@ from replay.geometry import wrap_angle
 _EPS = 1e-6
 
 
+def _to_segment(p, a, b) -> tuple[float, float, float]:
+    """Distance from ``p`` to the segment a-b, the nearest point's fraction along it, and its
+    length."""
+    dx, dy = float(b[0]) - float(a[0]), float(b[1]) - float(a[1])
+    ll = dx * dx + dy * dy
+    u = 0.0 if ll <= 0.0 else ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / ll
+    w = min(max(u, 0.0), 1.0)
+    return math.hypot(a[0] + w * dx - p[0], a[1] + w * dy - p[1]), u, math.sqrt(ll)
+
+
+def along_path(path, p) -> tuple[float, float]:
+    """The distance from ``p`` to the polyline ``path`` and the arc length from the path's start
+    to the nearest point on it."""
+    best, s = (math.inf, 0.0), 0.0
+    for a, b in zip(path[:-1], path[1:]):
+        d, u, ll = _to_segment(p, a, b)
+        if d < best[0]:
+            best = (d, s + min(max(u, 0.0), 1.0) * ll)
+        s += ll
+    return best
+
+
 def steering_point(path, xy: tuple[float, float], tol: float) -> tuple[float, float] | None:
     """The path point the follower turns toward: the first after the start farther than ``tol``
     from the robot (None: the path's end is reached).  The orientation cost measures its turn
@@ -50,6 +72,7 @@ class PathFollower:
         self._resume = self.mode
         self._turn_to: tuple[float, float] | None = None  # the target of the turn in place under way
         self._turn_goal: tuple[float, float] = (0.0, 0.0)  # the end of the path it was taken from
+        self._facing = False  # the heading toward _turn_to was reached: driving to it (see _follow)
         self._refresh_until: float | None = None
         # path points reached on the way to the current goal (see _follow)
         self._reached: list[tuple[float, float]] = []
@@ -58,7 +81,7 @@ class PathFollower:
     def refresh(self, t: float) -> None:
         """Start a 360° turn in place at ``t`` (move_base's rotate recovery)."""
         self._refresh_until = t + 2.0 * math.pi / self.turn_rate
-        self._turn_to = None
+        self._turn_to, self._facing = None, False
         if self.mode == "follow":
             self.mode = "refresh"
 
@@ -87,7 +110,7 @@ class PathFollower:
             path: world points from the robot to the goal; None or empty → stay.
         """
         if not tracking_ok:
-            self._turn_to = None
+            self._turn_to, self._facing = None, False
             return self._recover(t)
         if self.mode == "recovery":
             self.mode = self._resume
@@ -117,6 +140,29 @@ class PathFollower:
     def _was_reached(self, p) -> bool:
         return any(math.hypot(p[0] - q[0], p[1] - q[1]) < 0.03 for q in self._reached)
 
+    @staticmethod
+    def _still_on(p, path, x: float, y: float, yaw: float, tol: float) -> bool:
+        """A point the robot turned to and drives toward is kept while it is not behind the
+        robot, the new path still passes within ``tol`` of it, and the new path's points on
+        the way there lie within ``tol`` of the straight line to it: the new path is the same
+        route, not one round an obstacle found in between.  Points within ``tol`` of the robot
+        or behind it are left out (from a cell in the inflation zone the path can start with a
+        step back)."""
+        if abs(wrap_angle(math.atan2(p[1] - y, p[0] - x) - yaw)) >= math.pi / 4.0:
+            return False
+        d, s = along_path(path, p)
+        if d > tol:
+            return False
+        run = 0.0
+        for a, b in zip(path[:-1], path[1:]):
+            run += math.hypot(b[0] - a[0], b[1] - a[1])
+            if run >= s:
+                break
+            off, u, _ = _to_segment(b, (x, y), p)
+            if math.hypot(b[0] - x, b[1] - y) > tol and u > 0.0 and off > tol:
+                return False
+        return True
+
     def _recover(self, t: float) -> Action:
         phases = self._phases()
         if self.mode != "recovery":
@@ -141,10 +187,17 @@ class PathFollower:
         and the planner's path from there may start with another point on the other side of
         the heading: turning toward whichever point is first then alternates left and right
         on the spot for as long as the two paths alternate.
+
+        Once the heading is reached the robot drives to that point while the new path still
+        passes within the tolerance of it with no detour (:meth:`_still_on`).  From a cell in
+        the inflation zone the planner's first point flips between two near-equal routes as the
+        pose moves by centimetres, and turning to each in turn after every tick forward is the
+        same left-right livelock, a tick at a time (bench31/26, SLAM, seed 2, 66-77 s: turns of
+        35° right and left, seven reversals in 10 s, each costing SLAM heading).
         """
         self.arrived = False
         if not path:
-            self._turn_to = None
+            self._turn_to, self._facing = None, False
             return Action.STAY
         x, y, yaw = pose
         tol = self.cfg.waypoint_tolerance
@@ -169,17 +222,23 @@ class PathFollower:
             if ahead:
                 target = ahead[0]
         if target is None:
-            self._turn_to = None
+            self._turn_to, self._facing = None, False
             self.arrived = True
             return Action.STAY
         lock = self._turn_to
         if lock is not None and \
                 math.hypot(goal[0] - self._turn_goal[0], goal[1] - self._turn_goal[1]) <= tol and \
-                math.hypot(lock[0] - x, lock[1] - y) > tol:
+                math.hypot(lock[0] - x, lock[1] - y) > tol and \
+                (not self._facing or self._still_on(lock, path, x, y, yaw, tol)):
             target = lock
+        target = (float(target[0]), float(target[1]))
+        if target != lock:
+            self._facing = False
+        self._turn_to, self._turn_goal = target, goal
         err = wrap_angle(math.atan2(target[1] - y, target[0] - x) - yaw)
         if abs(err) < math.radians(self.cfg.heading_tolerance_deg):
-            self._turn_to = None
+            self._facing = True
             return Action.FORWARD
-        self._turn_to, self._turn_goal = (float(target[0]), float(target[1])), goal
+        if abs(err) >= math.pi / 4.0:
+            self._facing = False  # a new turn toward it, not a correction on the way
         return Action.LEFT if err > 0 else Action.RIGHT

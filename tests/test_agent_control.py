@@ -164,6 +164,38 @@ def test_two_near_equal_routes_that_flip_with_each_tick_forward_do_not_turn_it_b
     assert f.step(0.1, (0.025, 0, 0), True, [(0.025, 0), (0.3, 0.6), (2.0, 0.0)]) == Action.LEFT
 
 
+def test_a_turn_that_lost_tracking_is_taken_the_other_way_round_from_the_same_place():
+    # bench31/29, SLAM, seed 0, 127-239 s: turning right toward a goal behind it, SLAM lost track
+    # facing one view (heading -62°), relocalised partway through the recovery's left turn, and
+    # the follower turned right toward the same goal again: lost at the same heading every
+    # 2.4 s, 34 times.  Here SLAM loses track whenever the heading lies in [-70°, -55°] and
+    # comes back 1.1 s into the recovery's turn.
+    def lost_view(yaw):
+        return math.radians(-70.0) <= wrap_angle(yaw) <= math.radians(-55.0)
+
+    def run(**kw):
+        f = follower(look_around=False, **kw)
+        yaw, ok, back, losses = math.radians(1.0), True, 0.0, 0
+        path = [(3.4, -2.3), (1.2, -2.4), (-2.8, -2.1)]   # the goal lies behind, a little to the right
+        for k in range(400):
+            t = k * DT
+            a = f.step(t, (3.4, -2.3, yaw), ok, path)
+            if a == Action.FORWARD:
+                return losses, wrap_angle(yaw)
+            yaw += TURN * DT * (1 if a == Action.LEFT else -1 if a == Action.RIGHT else 0)
+            if ok and lost_view(yaw):
+                ok, back, losses = False, t + 1.1, losses + 1
+            elif not ok and t >= back and not lost_view(yaw):
+                ok = True
+        return losses, None
+
+    losses, heading = run()
+    assert losses == 1 and heading is not None                    # once, then the other way round
+    assert abs(wrap_angle(heading - math.atan2(-0.1, -2.2))) < math.radians(5.0)
+    losses, heading = run(lost_turn_radius=0.0)                   # without the memory
+    assert losses > 5 and heading is None
+
+
 def test_follower_stays_without_a_path_and_at_the_goal():
     f = follower(look_around=False)
     assert f.step(0.0, (0, 0, 0), True, []) == Action.STAY

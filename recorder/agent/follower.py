@@ -77,6 +77,10 @@ class PathFollower:
         # path points reached on the way to the current goal (see _follow)
         self._reached: list[tuple[float, float]] = []
         self._reached_goal: tuple[float, float] | None = None
+        # (x, y, heading) where tracking was lost during a turn in place (see _turn_way)
+        self.lost_turns: list[tuple[float, float, float]] = []
+        self._last_action = Action.STAY
+        self._last_ok_yaw = 0.0
 
     def refresh(self, t: float) -> None:
         """Start a 360° turn in place at ``t`` (move_base's rotate recovery)."""
@@ -110,8 +114,17 @@ class PathFollower:
             path: world points from the robot to the goal; None or empty → stay.
         """
         if not tracking_ok:
+            if self.mode == "follow" and self._last_action in (Action.LEFT, Action.RIGHT) and \
+                    self.cfg.lost_turn_radius > 0.0:
+                self.lost_turns = (self.lost_turns + [(float(pose[0]), float(pose[1]), self._last_ok_yaw)])[-16:]
             self._turn_to, self._facing = None, False
-            return self._recover(t)
+            self._last_action = self._recover(t)
+            return self._last_action
+        self._last_ok_yaw = float(pose[2])
+        self._last_action = self._tracked(t, pose, path)
+        return self._last_action
+
+    def _tracked(self, t: float, pose, path) -> Action:
         if self.mode == "recovery":
             self.mode = self._resume
             if self.mode == "look_around":
@@ -241,4 +254,26 @@ class PathFollower:
             return Action.FORWARD
         if abs(err) >= math.pi / 4.0:
             self._facing = False  # a new turn toward it, not a correction on the way
-        return Action.LEFT if err > 0 else Action.RIGHT
+        return self._turn_way(x, y, yaw, err)
+
+    def _turn_way(self, x: float, y: float, yaw: float, err: float) -> Action:
+        """The short way round, unless it sweeps a heading at which tracking was lost during a
+        turn near here and the long way does not.  SLAM tracking fails facing some views (a
+        blank wall, a mirror-like repeat), and it relocalises partway through the recovery's
+        turn; turning toward the same target the same way then lost it again at the same
+        heading, every 2.4 s: bench31/29 (SLAM, seed 0) 34 losses in 110 s from 129 s, three
+        reachable goals blacklisted for no progress, and bench31/19 (seed 1) 9."""
+        short = Action.LEFT if err > 0 else Action.RIGHT
+        near = [h for (lx, ly, h) in self.lost_turns
+                if math.hypot(lx - x, ly - y) <= self.cfg.lost_turn_radius]
+        if not near:
+            return short
+        margin = math.radians(max(self.cfg.heading_tolerance_deg, 10.0))
+
+        def sweeps(sign: float, arc: float) -> bool:
+            # a lost heading strictly inside the arc (not at its end: the target's own view)
+            return any(0.0 < (sign * (h - yaw)) % (2.0 * math.pi) < arc - margin for h in near)
+        if sweeps(math.copysign(1.0, err), abs(err)) and \
+                not sweeps(-math.copysign(1.0, err), 2.0 * math.pi - abs(err)):
+            return Action.RIGHT if short == Action.LEFT else Action.LEFT
+        return short

@@ -162,6 +162,14 @@ def test_two_near_equal_routes_that_flip_with_each_tick_forward_do_not_turn_it_b
     f = follower(look_around=False)
     assert f.step(0.0, (0, 0, 0), True, [(0, 0), (1.0, 0.0), (2.0, 0.0)]) == Action.FORWARD
     assert f.step(0.1, (0.025, 0, 0), True, [(0.025, 0), (0.3, 0.6), (2.0, 0.0)]) == Action.LEFT
+    # ... and when the new path bends round a corner on the way by more than the clearance
+    # margin, though it passes through the point: the straight line would graze the obstacle
+    f = follower(look_around=False)
+    assert f.step(0.0, (0, 0, 0), True, [(0, 0), (1.0, 0.0), (2.0, 0.0)]) == Action.FORWARD
+    assert f.step(0.1, (0.025, 0, 0), True, [(0.025, 0), (0.5, 0.12), (1.0, 0.0), (2.0, 0.0)]) == Action.LEFT
+    f = follower(look_around=False)
+    assert f.step(0.0, (0, 0, 0), True, [(0, 0), (1.0, 0.0), (2.0, 0.0)]) == Action.FORWARD
+    assert f.step(0.1, (0.025, 0, 0), True, [(0.025, 0), (0.5, 0.03), (1.0, 0.0), (2.0, 0.0)]) == Action.FORWARD
 
 
 def test_a_turn_that_lost_tracking_is_taken_the_other_way_round_from_the_same_place():

@@ -80,6 +80,9 @@ class FollowerConfig:
                                       range=(0.0, None))
     recovery_forward: float = param(0.5, "recovery: forward time between the two 180° turns (s)",
                                     range=(0.0, None))
+    commit_deviation: float = param(0.05, "a point reached in heading is driven to while the new path's "
+                                    "points on the way lie within this of the straight line to it (m)",
+                                    range=(0.0, None))
     lost_turn_radius: float = param(0.5, "a turn in place that lost tracking is taken the other way "
                                     "round within this distance (m) of where it was lost; 0: never",
                                     range=(0.0, None))

@@ -153,14 +153,15 @@ class PathFollower:
     def _was_reached(self, p) -> bool:
         return any(math.hypot(p[0] - q[0], p[1] - q[1]) < 0.03 for q in self._reached)
 
-    @staticmethod
-    def _still_on(p, path, x: float, y: float, yaw: float, tol: float) -> bool:
+    def _still_on(self, p, path, x: float, y: float, yaw: float, tol: float) -> bool:
         """A point the robot turned to and drives toward is kept while it is not behind the
         robot, the new path still passes within ``tol`` of it, and the new path's points on
-        the way there lie within ``tol`` of the straight line to it: the new path is the same
-        route, not one round an obstacle found in between.  Points within ``tol`` of the robot
-        or behind it are left out (from a cell in the inflation zone the path can start with a
-        step back)."""
+        the way there lie within ``commit_deviation`` of the straight line to it: the new path
+        is the same route, not one round an obstacle found in between (a vertex of the new
+        path is a corner of the inflated obstacles, and a line farther from it than the
+        planner's clearance margin puts the body against the obstacle).  Points within ``tol``
+        of the robot or behind it are left out (from a cell in the inflation zone the path can
+        start with a step back)."""
         if abs(wrap_angle(math.atan2(p[1] - y, p[0] - x) - yaw)) >= math.pi / 4.0:
             return False
         d, s = along_path(path, p)
@@ -172,7 +173,7 @@ class PathFollower:
             if run >= s:
                 break
             off, u, _ = _to_segment(b, (x, y), p)
-            if math.hypot(b[0] - x, b[1] - y) > tol and u > 0.0 and off > tol:
+            if math.hypot(b[0] - x, b[1] - y) > tol and u > 0.0 and off > self.cfg.commit_deviation:
                 return False
         return True
 

@@ -78,7 +78,7 @@ class PathFollower:
         self._reached: list[tuple[float, float]] = []
         self._reached_goal: tuple[float, float] | None = None
         # (x, y, heading) where tracking was lost during a turn in place (see _turn_way)
-        self.lost_turns: list[tuple[float, float, float]] = []
+        self._lost_turns: list[tuple[float, float, float]] = []
         self._last_action = Action.STAY
         self._last_ok_yaw = 0.0
 
@@ -116,7 +116,7 @@ class PathFollower:
         if not tracking_ok:
             if self.mode == "follow" and self._last_action in (Action.LEFT, Action.RIGHT) and \
                     self.cfg.lost_turn_radius > 0.0:
-                self.lost_turns = (self.lost_turns + [(float(pose[0]), float(pose[1]), self._last_ok_yaw)])[-16:]
+                self._lost_turns = (self._lost_turns + [(float(pose[0]), float(pose[1]), self._last_ok_yaw)])[-16:]
             self._turn_to, self._facing = None, False
             self._last_action = self._recover(t)
             return self._last_action
@@ -265,7 +265,7 @@ class PathFollower:
         heading, every 2.4 s: bench31/29 (SLAM, seed 0) 34 losses in 110 s from 129 s, three
         reachable goals blacklisted for no progress, and bench31/19 (seed 1) 9."""
         short = Action.LEFT if err > 0 else Action.RIGHT
-        near = [h for (lx, ly, h) in self.lost_turns
+        near = [h for (lx, ly, h) in self._lost_turns
                 if math.hypot(lx - x, ly - y) <= self.cfg.lost_turn_radius]
         if not near:
             return short

@@ -149,7 +149,8 @@ class Tracker:
         return reg
 
     def _track_methods(self, register, guess: np.ndarray, method: str, fallback: str) -> Registration:
-        """The tracking registration: the method from the guess, from standing still, the fallback."""
+        """The tracking registration: the method from the guess, from standing still and from the
+        last motion reversed (Odom/GuessReverse), the fallback."""
         reg = register(guess, method)
         moving = not np.array_equal(self.velocity, np.eye(4))
         ok = self.plausible(reg, guess)
@@ -160,7 +161,20 @@ class Tracker:
             still = register(self.T_ref_cur, method)
             if self.plausible(still, guess) and \
                     (not ok or still.fitness > reg.fitness + 0.5 * self.cfg.odom_guess_fitness_drop):
-                reg = still
+                reg, ok = still, True
+            rev = self.cfg.odom_guess_reverse
+            if rev > 0.0 and planar_delta(self.velocity)[1] >= math.radians(rev):
+                # the last motion was a turn, and it may have reversed: the guess is then twice
+                # the step off, standing still once, and from both the registration can settle
+                # short of the turn; the last motion reversed is the step itself (bench31/27,
+                # SLAM, seed 0, 12.1 s: right after the 360° look-around, two frames estimated
+                # at -0.2° each for -3°, 5.6° of heading lost for good).  Not after a step
+                # forward, whose reverse no turn starts from (bench31/31, 59.6 s: a left turn
+                # after driving came out 2° short from it)
+                back = register(self.T_ref_cur @ np.linalg.inv(self.velocity), method)
+                if self.plausible(back, guess) and \
+                        (not ok or back.fitness > reg.fitness + 0.5 * self.cfg.odom_guess_fitness_drop):
+                    reg = back
         if fallback in ("none", method) or self.plausible(reg, guess, tight=True):
             return reg
         alt = register(guess, fallback)

@@ -73,7 +73,7 @@ def variant_explore(variant: str) -> ExploreConfig:
     cfg.expand = level >= 2
     if level >= 3:
         cfg.use_path_cost = True
-        cfg.orientation_scale = 4.0
+        cfg.orientation_scale = 10.0
         cfg.gain_scale = 0.1
         cfg.preferred_frontier_size = 1.0
     return cfg

@@ -27,7 +27,7 @@ def test_variants_are_cumulative_in_the_papers_order():
     assert base.gain_scale == 1.0 and orient.gain_scale == 0.1
     assert base.min_frontier_size == 0.75 and orient.min_frontier_size == 0.75
     assert base.preferred_frontier_size == 0.0 and orient.preferred_frontier_size == 1.0
-    assert orient.orientation_scale == 4.0
+    assert orient.orientation_scale == 10.0
 
 
 def test_override_reaches_the_nested_rtabmap_key():

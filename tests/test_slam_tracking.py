@@ -483,14 +483,15 @@ def test_consistent_loops_switch_off_a_wrong_relocalisation_the_graph_cannot_hol
             assert abs(math.degrees(wrap_angle(yaw))) > wrong_deg - 1.0
 
 
-@pytest.mark.parametrize("overrides,holds", [([], True), (["Odom/GuessReverse=0"], False)])
-def test_a_turn_that_reverses_after_the_look_around_keeps_the_heading(overrides, holds):
+@pytest.mark.parametrize("overrides,holds", [(["Odom/GuessReverse=1"], True), ([], False)])
+def test_a_turn_that_reverses_after_the_look_around_keeps_the_heading_with_the_reversed_guess(overrides, holds):
     """bench31/27 from its start: the 360° look-around to the left, then the path follower turns
     right.  The constant-velocity guess is then a left step for a right one, twice the step off,
     and standing still is once off; from both, the first two frames of the right turn settled at
     -0.2° for -3° each, and 5.5° of heading were lost for good (the recorded session, SLAM, seed 0,
-    12.1 s).  Registered from the last motion reversed as well (Odom/GuessReverse), the turn is
-    measured."""
+    12.1 s).  Registered from the last motion reversed as well (Odom/GuessReverse 1°), the turn is
+    measured.  The option is off by default (closed loop it lost coverage, docs/slam.md); off, the
+    estimate is the old one."""
     from recorder.sim.suites import load_scene
 
     L, R, F = Action.LEFT, Action.RIGHT, Action.FORWARD

@@ -94,9 +94,10 @@ class SlamConfig:
                                            "frame's is registered again from standing still (the motion "
                                            "changed); the better fit wins (1 = never)",
                                            key="Odom/GuessFitnessDrop", range=(0.0, 1.0))
-    odom_guess_reverse: float = param(1.0, "such a frame is also registered from the last motion reversed "
+    odom_guess_reverse: float = param(0.0, "such a frame is also registered from the last motion reversed "
                                       "when that motion turned at least this far (deg; a turn in place "
-                                      "that may have changed direction); the better fit wins (0 = never)",
+                                      "that may have changed direction); the better fit wins (0 = never; "
+                                      "off: measured worse in closed loop, docs/slam.md)",
                                       key="Odom/GuessReverse", range=(0.0, 180.0))
     odom_max_out_of_plane: float = param(0.06, "6-DoF estimate off the floor plane by more than this "
                                          "(m of height, or rad of roll/pitch) is a failure",

@@ -158,10 +158,7 @@ class Tracker:
             # the motion changed (a turn began, ended or reversed) and the constant-velocity
             # guess led astray, which shows as a sudden fall in fitness: start again from
             # standing still, and keep the better fit
-            still = register(self.T_ref_cur, method)
-            if self.plausible(still, guess) and \
-                    (not ok or still.fitness > reg.fitness + 0.5 * self.cfg.odom_guess_fitness_drop):
-                reg, ok = still, True
+            starts = [self.T_ref_cur]
             rev = self.cfg.odom_guess_reverse
             if rev > 0.0 and planar_delta(self.velocity)[1] >= math.radians(rev):
                 # the last motion was a turn, and it may have reversed: the guess is then twice
@@ -171,10 +168,12 @@ class Tracker:
                 # at -0.2° each for -3°, 5.6° of heading lost for good).  Not after a step
                 # forward, whose reverse no turn starts from (bench31/31, 59.6 s: a left turn
                 # after driving came out 2° short from it)
-                back = register(self.T_ref_cur @ np.linalg.inv(self.velocity), method)
-                if self.plausible(back, guess) and \
-                        (not ok or back.fitness > reg.fitness + 0.5 * self.cfg.odom_guess_fitness_drop):
-                    reg = back
+                starts.append(self.T_ref_cur @ np.linalg.inv(self.velocity))
+            for init in starts:
+                retry = register(init, method)
+                if self.plausible(retry, guess) and \
+                        (not ok or retry.fitness > reg.fitness + 0.5 * self.cfg.odom_guess_fitness_drop):
+                    reg, ok = retry, True
         if fallback in ("none", method) or self.plausible(reg, guess, tight=True):
             return reg
         alt = register(guess, fallback)

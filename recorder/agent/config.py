@@ -14,6 +14,11 @@ class ExploreConfig:
     potential_scale: float = param(3.0, "α: weight of the distance (or path length) to a frontier",
                                    range=(0.0, None))
     gain_scale: float = param(1.0, "β: weight of the frontier size", range=(0.0, None))
+    gain_measure: str = param("length", "the size β weighs: the frontier's length (per m, explore_lite), "
+                              "or the unknown area (per m²) within gain_radius of it that it opens onto",
+                              choices=("length", "area"))
+    gain_radius: float = param(2.0, "gain_measure area: how far from the frontier unknown cells count (m)",
+                               range=(0.05, 20.0))
     orientation_scale: float = param(0.0, "γ: weight of |turn angle| (orient enhancement)",
                                      range=(0.0, None))
     min_frontier_size: float = param(0.75, "frontiers shorter than this (m) are ignored",

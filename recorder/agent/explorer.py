@@ -15,7 +15,7 @@ from recorder.agent.actions import Action
 from recorder.agent.bump import BumpDetector
 from recorder.agent.config import ExploreConfig, FollowerConfig, PlannerConfig
 from recorder.agent.follower import PathFollower
-from recorder.agent.frontiers import Frontier, find_frontiers, frontier_cost
+from recorder.agent.frontiers import Frontier, find_frontiers, frontier_cost, frontier_gain, with_unknown_area
 from recorder.agent.mapproc import clear_disk, expand, stamp_occupied
 from recorder.agent.planner import Plan, PlanningMap, make_planner
 from replay.grid import OccupancyGrid
@@ -241,6 +241,8 @@ class Explorer:
                           else "blacklisted"))
             return
         self.finished, self.end_reason = False, None
+        if self.cfg.gain_measure == "area":
+            found = with_unknown_area(self.frontier_map, found, self.cfg.gain_radius)
         scored = self._score(found, pose)
         self.frontiers = scored
         ranked = sorted((s for s in scored if s.cost is not None and s.cost < math.inf),
@@ -317,7 +319,7 @@ class Explorer:
         if not cfg.use_path_cost:
             return [ScoredFrontier(f, frontier_cost(f, pose, cfg, steer_tolerance=tol)) for f in found]
         # Branch and bound: the straight line is a lower bound of the path, the turn term is >= 0.
-        lb = [cfg.potential_scale * math.dist(pose[:2], f.centroid) - cfg.gain_scale * f.size
+        lb = [cfg.potential_scale * math.dist(pose[:2], f.centroid) - cfg.gain_scale * frontier_gain(f, cfg)
               for f in found]
         order = sorted(range(len(found)), key=lambda i: lb[i])
         costs: list[float | None] = [None] * len(found)

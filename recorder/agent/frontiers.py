@@ -10,7 +10,7 @@ the groups explore_lite's BFS would.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import ndimage
@@ -35,6 +35,7 @@ class Frontier:
         cells: (N, 2) int array of (row, col) in the grid it was found on.
         nearest: the frontier cell centre closest to the robot (world x, y).
         min_distance: straight distance from the robot to ``nearest`` (m).
+        unknown_area: the unknown area behind it (m², :func:`unknown_area`), when measured.
     """
 
     centroid: tuple[float, float]
@@ -42,6 +43,7 @@ class Frontier:
     cells: np.ndarray
     nearest: tuple[float, float]
     min_distance: float
+    unknown_area: float | None = None
 
     @property
     def n_cells(self) -> int:
@@ -119,6 +121,43 @@ def find_frontiers(grid: OccupancyGrid, robot: tuple[float, float],
     return out
 
 
+def unknown_area(grid: OccupancyGrid, cells: np.ndarray, radius: float) -> float:
+    """The unknown area (m²) within ``radius`` of a frontier's cells that is connected to them
+    through unknown cells (4-connected): what the frontier opens onto.  A gap into a room opens
+    onto the room, a pocket behind furniture onto a few cells bounded by what is already known,
+    and both can be the same length.  Beyond the grid's edge counts as unknown."""
+    res = grid.resolution
+    k = int(math.ceil(radius / res))
+    r0, c0 = cells.min(axis=0) - k
+    r1, c1 = cells.max(axis=0) + k + 1
+    win = np.ones((r1 - r0, c1 - c0), bool)
+    h, w = grid.data.shape
+    a, b, c, d = max(r0, 0), min(r1, h), max(c0, 0), min(c1, w)
+    if a < b and c < d:
+        win[a - r0:b - r0, c - c0:d - c0] = grid.data[a:b, c:d] == UNKNOWN
+    seed = np.zeros_like(win)
+    seed[cells[:, 0] - r0, cells[:, 1] - c0] = True
+    near = ndimage.distance_transform_edt(~seed) <= k
+    lab, _ = ndimage.label(win & near, _FOUR)
+    keep = np.unique(lab[seed])
+    keep = keep[keep > 0]
+    return float(np.count_nonzero(np.isin(lab, keep)) * res * res)
+
+
+def with_unknown_area(grid: OccupancyGrid, frontiers: list[Frontier], radius: float) -> list[Frontier]:
+    """The frontiers with :attr:`Frontier.unknown_area` measured on ``grid``."""
+    return [replace(f, unknown_area=unknown_area(grid, f.cells, radius)) for f in frontiers]
+
+
+def frontier_gain(frontier: Frontier, cfg: ExploreConfig) -> float:
+    """What β weighs (``explore.gain_measure``): the frontier's length (m, explore_lite's size)
+    or the unknown area behind it (m²)."""
+    if cfg.gain_measure == "area":
+        assert frontier.unknown_area is not None, "the unknown area was not measured"
+        return frontier.unknown_area
+    return frontier.size
+
+
 def turn_angle(pose: tuple[float, float, float], target: tuple[float, float]) -> float:
     """|angle| (rad) between the robot's heading and the direction to ``target``."""
     x, y, yaw = pose
@@ -134,6 +173,7 @@ def frontier_cost(frontier: Frontier, pose: tuple[float, float, float], cfg: Exp
 
     ``base``:   potential_scale · |centroid − p| − gain_scale · size  (paper eq. 1).
     ``orient``: potential_scale · path length − gain_scale · size + orientation_scale · |turn|,
+    where size is the length, or with ``gain_measure`` "area" the unknown area behind it;
                 the turn being between the heading and the path's first segment (paper eq. 3):
                 toward the point the follower will steer to, the first path point farther than
                 ``steer_tolerance`` (the follower's waypoint tolerance).  Measured to a path point
@@ -162,7 +202,7 @@ def frontier_cost(frontier: Frontier, pose: tuple[float, float, float], cfg: Exp
     else:
         dist = math.hypot(frontier.centroid[0] - x, frontier.centroid[1] - y)
         first = frontier.centroid
-    cost = cfg.potential_scale * dist - cfg.gain_scale * frontier.size
+    cost = cfg.potential_scale * dist - cfg.gain_scale * frontier_gain(frontier, cfg)
     if cfg.orientation_scale:
         cost += cfg.orientation_scale * turn_angle(pose, first)
     return float(cost)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from recorder.agent.config import ExploreConfig
-from recorder.agent.frontiers import find_frontiers, frontier_cells, frontier_cost
+from recorder.agent.frontiers import find_frontiers, frontier_cells, frontier_cost, unknown_area, with_unknown_area
 from recorder.agent.mapproc import expand, grow_obstacles, inflate, max_pool, stamp_occupied
 from replay.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 
@@ -152,3 +152,48 @@ def test_base_cost_prefers_nearer_and_larger_frontiers():
     assert frontier_cost(bottom, pose, cfg) < frontier_cost(right, pose, cfg)  # nearer wins
     big_gain = ExploreConfig(potential_scale=0.1, gain_scale=10.0)
     assert frontier_cost(right, pose, big_gain) < frontier_cost(bottom, pose, big_gain)
+
+
+def _gap_and_pocket() -> OccupancyGrid:
+    """A walled room (5 cm cells) with two gaps of 0.5 m: the north one opens onto unknown space,
+    the south one onto a pocket one cell deep that a wall closes (furniture seen from above)."""
+    d = np.full((100, 100), U, np.int8)
+    d[40:60, 40:60] = F
+    d[39, 40:60] = d[60, 40:60] = X
+    d[40:60, 39] = d[40:60, 60] = X
+    d[39, 45:55] = U                      # north gap onto the unknown
+    d[60, 45:55] = U                      # south gap...
+    d[61, 44:56] = X                      # ...onto a pocket one cell deep
+    d[60, 44] = d[60, 55] = X
+    return OccupancyGrid(d, 0.05, (0.0, 0.0))
+
+
+def test_unknown_area_tells_a_gap_into_the_unknown_from_a_pocket_of_the_same_length():
+    g = _gap_and_pocket()
+    fs = with_unknown_area(g, find_frontiers(g, (2.5, 2.5)), 2.0)
+    gap, pocket = sorted(fs, key=lambda f: f.centroid[1])
+    assert gap.size == pytest.approx(pocket.size) == pytest.approx(0.5)
+    assert pocket.unknown_area == pytest.approx(10 * 0.05 ** 2)    # the pocket's own ten cells
+    # everything unknown within 2 m of the gap's cells: at least the half disc beyond the wall
+    assert gap.unknown_area > 0.5 * math.pi * 2.0 ** 2
+    assert unknown_area(g, gap.cells, 0.5) < gap.unknown_area      # the radius bounds it
+
+
+def test_area_gain_sends_the_robot_to_the_gap_not_the_nearer_pocket():
+    g = _gap_and_pocket()
+    pose = (2.5, 2.9, math.pi / 2)   # nearer the south pocket (y 3.0), facing it
+    fs = with_unknown_area(g, find_frontiers(g, pose[:2]), 2.0)
+    gap, pocket = sorted(fs, key=lambda f: f.centroid[1])
+    length = ExploreConfig(gain_scale=0.3)
+    area = ExploreConfig(gain_scale=0.3, gain_measure="area")
+    assert frontier_cost(pocket, pose, length) < frontier_cost(gap, pose, length)
+    assert frontier_cost(gap, pose, area) < frontier_cost(pocket, pose, area)
+
+
+def test_unknown_area_counts_beyond_the_grid_edge_as_unknown():
+    d = np.full((10, 10), F, np.int8)
+    d[0, :] = U                           # a frontier along the grid's edge
+    g = OccupancyGrid(d, 0.1, (0.0, 0.0))
+    (f,) = find_frontiers(g, (0.5, 0.5))
+    # the edge row itself plus the rows beyond it, within 0.3 m: 4 rows of 10 cells and the corners
+    assert unknown_area(g, f.cells, 0.3) > 4 * 10 * 0.01

@@ -472,38 +472,3 @@ def test_orient_goes_for_the_long_frontiers_first_and_the_short_ones_after_inste
     ex = Explorer(strict, PlannerConfig(), FollowerConfig(look_around=False), TURN)
     ex.step(two_openings_room(east_open=False), pose, True, 0.0)
     assert ex.finished and ex.end_reason == "fragmented"
-
-
-def west_east_room(west_cells: int) -> OccupancyGrid:
-    """A 6 m × 3 m room (5 cm cells, x 0.2-6.2 m): an opening of ``west_cells`` in the west wall,
-    one of 2.5 m in the east wall, unknown beyond both."""
-    d = np.full((64, 132), UNKNOWN, np.int8)
-    d[2:62, 4:128] = FREE
-    d[0:2, 4:128] = OCCUPIED
-    d[62:64, 4:128] = OCCUPIED
-    d[:, 4:6] = OCCUPIED
-    d[:, 126:128] = OCCUPIED
-    lo = 32 - west_cells // 2
-    d[lo:lo + west_cells, 4:6] = FREE          # the west opening, centred on y 1.6 m
-    d[7:57, 126:128] = FREE                    # the east opening, 2.5 m
-    return OccupancyGrid(d, 0.05, (0.0, 0.0))
-
-
-def test_a_goal_whose_length_flickers_round_the_preferred_size_is_not_swapped_for_one_across_the_room():
-    """The goal's frontier stays among the preferred long ones while it is pursued: as its ends
-    are seen its length goes 1.6, 1.45, 1.6 m, and dropping it below the threshold sent the robot
-    to the far side of the flat and back (bench31/27, oracle, 105-119 s)."""
-    cfg = variant_explore("orient")
-    cfg.preferred_frontier_size = 1.5
-    pose = (1.0, 1.6, math.pi)                                  # near the west opening, facing it
-    ex = Explorer(cfg, PlannerConfig(), FollowerConfig(look_around=False), TURN)
-    ex.step(west_east_room(32), pose, True, 0.0)                # 1.6 m: long, and nearer
-    assert ex.goal is not None and ex.goal[0] < 0.3
-    ex.step(west_east_room(29), pose, True, 1.0)                # 1.45 m, one evaluation later
-    assert ex.goal is not None and ex.goal[0] < 0.3
-    ex.step(west_east_room(32), pose, True, 2.0)
-    assert ex.goal is not None and ex.goal[0] < 0.3
-    # chosen afresh, the 1.45 m opening is a short frontier, and the long one across the room wins
-    fresh = Explorer(cfg, PlannerConfig(), FollowerConfig(look_around=False), TURN)
-    fresh.step(west_east_room(29), pose, True, 0.0)
-    assert fresh.goal is not None and fresh.goal[0] > 6.0

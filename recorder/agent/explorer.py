@@ -93,7 +93,6 @@ class Explorer:
         self._progress: list[list] = []
         self._recovery_end: float | None = None   # when the recovery turn ended (stall clock)
         self._recovered = False                   # a recovery ran since a goal was last reachable
-        self._goal_long = False                   # the goal was chosen among the long frontiers
 
     @property
     def bump_marks(self) -> list[tuple[float, float]]:
@@ -234,15 +233,7 @@ class Explorer:
             # stands open cost bench31/25-31 12 points of coverage (docs/agent.md); the short
             # ones are explored once no long one is left, so a room behind a door seen at an
             # angle is not given up (bench31/14 ended at 88 % with a 0.95 m frontier left)
-            # the goal's own frontier stays long while it is pursued: a frontier whose length
-            # flickers round the threshold as its ends are seen (1.45, 1.5, 1.45 m) otherwise
-            # drops out of the long ones and back, and the goal with it, across the flat and back
-            # (bench31/27, oracle, seed 0, preferred 1.5 m, 105-119 s: four swaps between frontiers
-            # 8 m apart, 28 s for 0.6 m² seen)
-            goal, near = self.goal, self.cfg.progress_radius
-            long = [f for f in found if f.size >= self.cfg.preferred_frontier_size - 1e-9 or
-                    (self._goal_long and goal is not None and math.dist(f.centroid, goal) < near)]
-            self._goal_long = bool(long)
+            long = [f for f in found if f.size >= self.cfg.preferred_frontier_size - 1e-9]
             found = long or found
         if not found:
             self._finish("explored" if not cells else "fragmented" if not sized else

@@ -213,6 +213,22 @@ def _scalar(v):
     return repr(v)
 
 
+# how the log is written, not what ran
+_LOG_FORMAT = ("recorder.chunk_seconds", "recorder.compression")
+
+
+def preset_changes(cfg: Config) -> list[str]:
+    """``key=value`` for each key in which ``cfg`` differs from its own variant's preset in its
+    mode, localisation and session length: what was set by hand (``--set``, a file), so that a
+    result can say it is not the preset it is named after.  Sorted by key; [] for the preset."""
+    r = cfg.recorder
+    ref = make_config(r.variant, [f"recorder.mode={r.mode}", f"recorder.localisation={r.localisation}",
+                                  f"recorder.duration={r.duration!r}"])
+    preset = set(_flatten(to_dict(ref)))
+    return sorted(item for item in _flatten(to_dict(cfg))
+                  if item not in preset and item.partition("=")[0] not in _LOG_FORMAT)
+
+
 def config_to_toml(cfg: Config) -> str:
     """TOML text of the whole configuration (stored in every log)."""
     return to_toml(cfg)
@@ -224,4 +240,4 @@ def config_from_toml(text: str) -> Config:
 
 
 __all__ = ["Config", "ConfigError", "VARIANTS", "MONO_DEFAULTS", "make_config", "variant_explore",
-           "config_to_toml", "config_from_toml", "dataclasses"]
+           "config_to_toml", "config_from_toml", "preset_changes", "dataclasses"]

@@ -18,7 +18,7 @@ from typing import Callable
 import numpy as np
 
 from recorder.agent.actions import Action
-from recorder.config import Config, config_to_toml
+from recorder.config import Config, config_to_toml, preset_changes
 from recorder.sim.gtmap import ground_truth_map
 from recorder.sim.scene import SceneSpec
 from recorder.sim.suites import load_scene
@@ -284,7 +284,7 @@ class Session:
         self._guard(writer.add_metadata, SessionRecord.NAME, SessionRecord(
             scene=self.spec.id, variant=cfg.recorder.variant, mode=cfg.recorder.mode,
             localisation=cfg.recorder.localisation, seed=self.seed, duration_s=cfg.recorder.duration,
-            control_rate_hz=cfg.sim.control_rate).to_record())
+            control_rate_hz=cfg.sim.control_rate, changes=tuple(preset_changes(cfg))).to_record())
         self._guard(writer.add_metadata, "scene", {"spec": self.spec.to_json()})
         self._guard(writer.add_metadata, "seeds", {"session": str(self.seed), "scene": str(self.spec.seed)})
         self._guard(writer.add_metadata, "config", {"toml": config_to_toml(cfg)})

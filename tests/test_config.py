@@ -163,3 +163,16 @@ def test_a_replays_camera_height_is_checked_against_the_camera_sections_range():
         split_mount_height(["camera.mount_height=5"])
     with pytest.raises(ConfigError, match="camera.mount_height: expected a number"):
         split_mount_height(["camera.mount_height=high"])
+
+
+def test_preset_changes_name_the_keys_set_away_from_the_variants_preset():
+    from recorder.config import preset_changes
+    assert preset_changes(make_config("orient")) == []
+    # the session's own settings and the preset's values are not changes
+    assert preset_changes(make_config("base", ["recorder.mode=mono", "recorder.localisation=oracle",
+                                               "recorder.duration=30", "explore.gain_scale=1.0"])) == []
+    assert preset_changes(make_config("expand", ["explore.orientation_scale=4", "Odom/GuessReverse=1"])) == \
+        ["explore.orientation_scale=4.0", "slam.Odom/GuessReverse=1.0"]
+    # orient's own γ is its preset; the same value on base is a change
+    assert preset_changes(make_config("orient", ["explore.orientation_scale=10"])) == []
+    assert preset_changes(make_config("base", ["explore.orientation_scale=10"])) == ["explore.orientation_scale=10.0"]

@@ -61,6 +61,19 @@ def test_oracle_log_replays_bit_exact_and_is_labelled_oracle(oracle_log):
     assert evaluate_log(oracle_log).label == "orient [oracle]"
 
 
+def test_a_session_recorded_off_its_preset_says_so_in_its_label(tmp_path):
+    """A result's label says what ran: keys set away from the variant's preset are named in it, so
+    a report of such sessions alone is not taken for the preset's (the session length, mode and
+    localisation are the session's, not the preset's, and the oracle log above is plain)."""
+    path = tmp_path / "set.mcap"
+    cfg = make_config("orient", ["recorder.duration=1", "explore.preferred_frontier_size=1.5",
+                                 "recorder.compression=lz4"])
+    Session("bench31/03", cfg, seed=0).run(path)
+    with LogReader(path) as log:
+        assert log.metadata()["session"]["changes"] == '["explore.preferred_frontier_size=1.5"]'
+    assert evaluate_log(path).label == "orient [set: explore.preferred_frontier_size=1.5]"
+
+
 def test_a_slam_log_rebuilt_on_the_true_pose_and_a_log_without_one(recorded_log, tmp_path):
     out = tmp_path / "oracle_replay.mcap"
     res = replay_slam(recorded_log, out, localisation="oracle")

@@ -46,11 +46,17 @@ class SessionRecord:
     seed: int = 0
     duration_s: float = math.nan        # the session length asked for (it may end earlier, done)
     control_rate_hz: float = math.nan
+    # configuration keys set away from the variant's preset ("key=value"); None: the log does not
+    # say (written before this record had it)
+    changes: tuple[str, ...] | None = None
 
     def to_record(self) -> dict[str, Any]:
-        return {"scene": self.scene, "variant": self.variant, "mode": self.mode,
-                "localisation": self.localisation, "seed": str(self.seed), "duration_s": self.duration_s,
-                "control_rate_hz": self.control_rate_hz}
+        rec = {"scene": self.scene, "variant": self.variant, "mode": self.mode,
+               "localisation": self.localisation, "seed": str(self.seed), "duration_s": self.duration_s,
+               "control_rate_hz": self.control_rate_hz}
+        if self.changes is not None:
+            rec["changes"] = json.dumps(list(self.changes))
+        return rec
 
     @classmethod
     def read(cls, meta: Mapping[str, Mapping[str, str]]) -> SessionRecord | None:
@@ -58,9 +64,16 @@ class SessionRecord:
         d = meta.get(cls.NAME)
         if d is None:
             return None
+        changes = None
+        if "changes" in d:
+            try:
+                changes = tuple(str(c) for c in json.loads(d["changes"]))
+            except (ValueError, TypeError):
+                changes = None
         return cls(scene=d.get("scene", ""), variant=d.get("variant", ""), mode=d.get("mode", "rgbd"),
                    localisation=d.get("localisation", "slam"), seed=_int(d.get("seed")),
-                   duration_s=_float(d.get("duration_s")), control_rate_hz=_float(d.get("control_rate_hz")))
+                   duration_s=_float(d.get("duration_s")), control_rate_hz=_float(d.get("control_rate_hz")),
+                   changes=changes)
 
 
 @dataclass

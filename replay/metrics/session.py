@@ -150,6 +150,8 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
             label = f"{variant} [replay{': ' + ', '.join(changes) if changes else ''}]"
         if loc == "oracle":
             label += " [oracle]"
+        if sess and sess.changes:   # recorded with keys set away from the variant's preset: say so
+            label += f" [set: {', '.join(sess.changes)}]"
         m = SessionMetrics(path=str(path), scene=sess.scene if sess else scene.get("id", "?"),
                            variant=variant, mode=sess.mode if sess else "rgbd", label=label,
                            seed=sess.seed if sess else 0, area_m2=area,

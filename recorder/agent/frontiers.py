@@ -173,13 +173,15 @@ def frontier_cost(frontier: Frontier, pose: tuple[float, float, float], cfg: Exp
 
     ``base``:   potential_scale · |centroid − p| − gain_scale · size  (paper eq. 1).
     ``orient``: potential_scale · path length − gain_scale · size + orientation_scale · |turn|,
-    where size is the length, or with ``gain_measure`` "area" the unknown area behind it;
                 the turn being between the heading and the path's first segment (paper eq. 3):
                 toward the point the follower will steer to, the first path point farther than
                 ``steer_tolerance`` (the follower's waypoint tolerance).  Measured to a path point
                 inside the tolerance instead, the turn the cost saw and the turn the robot made
                 differed by up to 50°; turning lowered another goal's cost, and two goals swapped
                 every second for three minutes (bench31/22 orient).
+
+    The size is the frontier's length, or with ``explore.gain_measure`` "area" the unknown area
+    behind it (:func:`frontier_gain`).
 
     Args:
         frontier: the frontier.

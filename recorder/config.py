@@ -14,7 +14,7 @@ from recorder.agent.config import ExploreConfig, FollowerConfig, PlannerConfig
 from replay.config import ConfigError, apply_overrides, from_toml, param, to_dict, to_toml
 from replay.metrics.coverage import VARIANTS  # one definition, the paper's order
 # the sections replay reads back from a log are defined there, once (replay.recorded)
-from replay.recorded import CameraConfig, RecorderConfig
+from replay.recorded import NOT_EXPERIMENT, CameraConfig, RecorderConfig
 from replay.slam.config import MONO_DEFAULTS, SlamConfig, mono_overrides
 
 
@@ -213,10 +213,6 @@ def _scalar(v):
     return repr(v)
 
 
-# how the log is written, not what ran
-_LOG_FORMAT = ("recorder.chunk_seconds", "recorder.compression")
-
-
 def preset_changes(cfg: Config) -> list[str]:
     """``key=value`` for each key in which ``cfg`` differs from its own variant's preset in its
     mode, localisation and session length: what was set by hand (``--set``, a file), so that a
@@ -226,7 +222,7 @@ def preset_changes(cfg: Config) -> list[str]:
                                   f"recorder.duration={r.duration!r}"])
     preset = set(_flatten(to_dict(ref)))
     return sorted(item for item in _flatten(to_dict(cfg))
-                  if item not in preset and item.partition("=")[0] not in _LOG_FORMAT)
+                  if item not in preset and item.partition("=")[0] not in NOT_EXPERIMENT)
 
 
 def config_to_toml(cfg: Config) -> str:

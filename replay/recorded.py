@@ -24,6 +24,9 @@ from replay.slam.config import SlamConfig
 
 LOCALISATIONS = ("slam", "oracle")
 CONFIG_RECORD = "config"
+# keys that change a log's bytes but not what ran; the variant, mode and localisation are in the label
+NOT_EXPERIMENT = ("recorder.variant", "recorder.mode", "recorder.localisation", "recorder.compression",
+                  "recorder.chunk_seconds")
 
 
 @dataclass

@@ -69,7 +69,7 @@ class SessionRecord:
             try:
                 changes = tuple(str(c) for c in json.loads(d["changes"]))
             except (ValueError, TypeError):
-                changes = None
+                pass            # unreadable: the log does not say
         return cls(scene=d.get("scene", ""), variant=d.get("variant", ""), mode=d.get("mode", "rgbd"),
                    localisation=d.get("localisation", "slam"), seed=_int(d.get("seed")),
                    duration_s=_float(d.get("duration_s")), control_rate_hz=_float(d.get("control_rate_hz")),

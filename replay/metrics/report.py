@@ -25,6 +25,7 @@ from replay.errors import mean_count, plural
 from replay.metrics.align import agreement, resample_to
 from replay.metrics.coverage import CHECKPOINTS_S, VARIANTS
 from replay.metrics.session import TIME_SHARES, SessionMetrics
+from replay.recorded import NOT_EXPERIMENT
 
 VARIANT_ORDER = VARIANTS   # the paper's order (replay.metrics.coverage)
 PAPER_NAMES = {"base": "Base version (explore_lite)", "bump": "Bump detection",
@@ -311,11 +312,6 @@ def report_markdown(summary: dict, rows: list[dict], figures: list[str], maps: l
         lines += ["", "## Maps (SLAM map aligned by the start pose, beside the ground truth)", ""]
         lines += [f"![{m}]({m})" for m in maps]
     return "\n".join(lines) + "\n"
-
-
-# keys that change a log's bytes but not what ran; the variant, mode and localisation are in the label
-NOT_EXPERIMENT = ("recorder.variant", "recorder.mode", "recorder.localisation", "recorder.compression",
-                  "recorder.chunk_seconds")
 
 
 def _show(v) -> str:

@@ -74,6 +74,15 @@ def test_a_session_recorded_off_its_preset_says_so_in_its_label(tmp_path):
     assert evaluate_log(path).label == "orient [set: explore.preferred_frontier_size=1.5]"
 
 
+def test_a_key_the_label_names_as_set_is_not_named_again_beside_the_preset(tmp_path):
+    from replay.metrics.report import name_groups
+    paths = [tmp_path / "plain.mcap", tmp_path / "set.mcap"]
+    for path, extra in zip(paths, ([], ["Odom/GuessReverse=1"])):
+        Session("bench31/03", make_config("orient", ["recorder.duration=1"] + extra), seed=0).run(path)
+    names, warn = name_groups([evaluate_log(p, keep_maps=False) for p in paths])
+    assert names == ["orient", "orient [set: slam.Odom/GuessReverse=1.0]"] and warn == []
+
+
 def test_a_slam_log_rebuilt_on_the_true_pose_and_a_log_without_one(recorded_log, tmp_path):
     out = tmp_path / "oracle_replay.mcap"
     res = replay_slam(recorded_log, out, localisation="oracle")

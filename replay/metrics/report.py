@@ -329,8 +329,8 @@ def name_groups(metrics: list[SessionMetrics]) -> tuple[list[str], list[str]]:
     Two sessions are one experiment when their whole recorded configuration is the same, less
     the seed and the replay provenance (which are not configuration).  A key is named when two
     sessions of one label differ in it, or when two sessions differ in it and it is not set by
-    the variant preset (``explore.*``) or, for derived logs, by the replay (``slam.*``, named in
-    the label).
+    the variant preset (``explore.*``), by hand away from the preset (``[set: …]`` in the
+    label) or, for derived logs, by the replay (``slam.*``, named in the label).
 
     Returns:
         (one name per session, warning lines).
@@ -343,7 +343,9 @@ def name_groups(metrics: list[SessionMetrics]) -> tuple[list[str], list[str]]:
         for m in metrics:
             v = json.dumps(m.config.get(k), sort_keys=True)
             by_label[m.label].add(v)
-            if not k.startswith("explore.") and not (k.startswith("slam.") and "[replay" in m.label):
+            named_by_label = m.changes is not None and any(c.partition("=")[0] == k for c in m.changes)
+            if not k.startswith("explore.") and not (k.startswith("slam.") and "[replay" in m.label) \
+                    and not named_by_label:
                 everywhere.add(v)
         if any(len(v) > 1 for v in by_label.values()) or len(everywhere) > 1:
             named.append(k)

@@ -59,6 +59,9 @@ class SessionMetrics:
     # the whole recorded configuration, flattened (``section.key`` → value): what makes two
     # sessions the same experiment (replay.metrics.report.name_groups)
     config: dict = field(default_factory=dict)
+    # the keys set away from the variant's preset, named in the label (session.changes); None
+    # where the log does not say
+    changes: tuple[str, ...] | None = None
     # the code that made the log (versions' vslam-explore.revision), and for a derived log the
     # code that recorded its source; None where the log does not say
     revision: str | None = None
@@ -159,7 +162,8 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
                            duration_s=log.duration_s,
                            planned_s=sess.duration_s if sess else math.nan,
                            gt_known_m2=gt_known, ground_truth=gt if keep_maps else None, T_world_map=T,
-                           localisation=loc, end_reason=result.end_reason)
+                           localisation=loc, end_reason=result.end_reason,
+                           changes=sess.changes if sess else None)
         m.complete = bool(log.complete)
         m.interrupted = result.interrupted
         m.done = result.done

@@ -176,3 +176,81 @@ def test_a_report_is_produced_for_logs_of_two_variants(tmp_path):
     text = (out / "report.md").read_text()
     assert "| Base version (explore_lite) | 2.0 | 0 of 1 |" in text
     assert "| Orientation coef | 1.0 | 1 of 1 | 90 |" in text
+
+
+def _tree_bytes(root) -> dict:
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture
+def split_reports(tmp_path):
+    """Hand-built logs of two variants on two scenes, seeds 0–2; reports of all of them at once,
+    of seed 0 alone and of seeds 1–2 (repeats recorded apart, on other machines or days)."""
+    from replay.cli import main
+
+    logs = {}
+    for i, v in enumerate(("base", "orient")):
+        for sc, area in (("bench31/03", 32.0), ("bench31/20", 90.0)):
+            for s in (0, 1, 2):
+                d = tmp_path / f"logs_s{s}"
+                d.mkdir(exist_ok=True)
+                logs[(v, sc, s)] = _hand_log(d / f"{v}_{sc[-2:]}_s{s}.mcap",
+                                             {15.0: 300 + 100 * i + 20 * s, 90.0: 880 + 40 * i + 15 * s},
+                                             variant=v, seed=s, scene=sc, area=area, losses_at={50.0: s + 1 - i})
+    reports = {}
+    for name, folders in (("all", ["logs_s0", "logs_s1", "logs_s2"]), ("s0", ["logs_s0"]),
+                          ("s12", ["logs_s1", "logs_s2"])):
+        reports[name] = tmp_path / f"report_{name}"
+        assert main(["eval", *(str(tmp_path / f) for f in folders), "-o", str(reports[name]), "--no-maps",
+                     "-q"]) == 0
+    return tmp_path, reports
+
+
+def test_merged_reports_of_repeats_recorded_apart_equal_one_eval_of_all_their_logs(split_reports, capsys):
+    from replay.cli import main
+
+    tmp_path, r = split_reports
+    before = {k: _tree_bytes(v) for k, v in r.items()}
+    out = tmp_path / "merged"
+    assert main(["merge", str(r["s0"]), str(r["s12"]), "-o", str(out)]) == 0
+    for name in ("summary.json", "effects.json", "table.md"):
+        assert (out / name).read_bytes() == (r["all"] / name).read_bytes(), name
+    import pyarrow.parquet as pq
+    merged = pq.read_table(out / "sessions.parquet").to_pylist()
+    whole = pq.read_table(r["all"] / "sessions.parquet").to_pylist()
+    assert len(merged) == len(whole) == 12
+    assert [dict(m, path=None) for m in merged] == [dict(w, path=None) for w in whole]
+    assert {m["path"].split("/")[0] for m in merged} == {"report_s0", "report_s12"}
+    assert "report_s0" in (out / "report.md").read_text()
+    # the same session in two reports with the same results (one log evaluated twice) counts once
+    capsys.readouterr()
+    out2 = tmp_path / "merged2"
+    assert main(["merge", str(r["all"]), str(r["s0"]), "-o", str(out2)]) == 0
+    assert "counted once" in capsys.readouterr().err
+    assert (out2 / "summary.json").read_bytes() == (r["all"] / "summary.json").read_bytes()
+    assert {k: _tree_bytes(v) for k, v in r.items()} == before   # no input changed
+
+
+def test_merge_refuses_one_session_with_two_results_and_bad_reports_in_one_line(split_reports, capsys):
+    from replay.cli import main
+
+    tmp_path, r = split_reports
+    other = tmp_path / "logs_other"
+    other.mkdir()
+    _hand_log(other / "base_03_s0.mcap", {15.0: 100, 90.0: 400}, variant="base", seed=0, scene="bench31/03")
+    assert main(["eval", str(other), "-o", str(tmp_path / "report_other"), "--no-maps", "-q"]) == 0
+    torn = tmp_path / "report_torn"
+    torn.mkdir()
+    (torn / "sessions.parquet").write_bytes((r["s0"] / "sessions.parquet").read_bytes()[:200])
+    capsys.readouterr()
+    for bad, says in ((tmp_path / "report_other", "with different results"), (torn, "cannot read"),
+                      (tmp_path / "logs_s1", "no sessions.parquet"), (tmp_path / "nothing", "no such report")):
+        out = tmp_path / "merged"
+        assert main(["merge", str(r["s0"]), str(bad), "-o", str(out)]) == 2, bad
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and says in err[0], err
+        assert not out.exists()
+    # an existing report is replaced only with --force, and an input never
+    assert main(["merge", str(r["s0"]), str(r["s12"]), "-o", str(r["all"])]) == 2
+    assert main(["merge", str(r["s0"]), str(r["s12"]), "-o", str(r["s0"]), "--force"]) == 2
+    assert (r["s0"] / "sessions.parquet").read_bytes()[:4] == b"PAR1"

@@ -2,14 +2,17 @@
 
 Usage:
     python tools/paper_experiment.py [--scenes 01,05,...|all] [--variants base,bump,expand,orient]
-        [--repeats 1] [--duration 240] [-j 2] [-o runs/paper]
+        [--repeats 1] [--seed 0] [--duration 240] [-j 2] [-o runs/paper]
+        [--add-reports docs/results/ablation_REV_s0,...]
         [--mono-ckpt out/depth/finetuned.pt --mono-scenes 03,08,13,18,23,28]
         [--depth-results out/depth/results.json] [--docs docs]
 
 1. ``vslam-record sweep`` of bench31 × variants × repeats in RGB-D mode (resumable).
 2. With --mono-ckpt: the ``orient`` variant in monocular mode (SLAM on the network's depth)
    on the held-out scenes, beside the same scenes in RGB-D.
-3. ``vslam-replay eval`` over both.
+3. ``vslam-replay eval`` over both; with --add-reports, ``vslam-replay merge`` of that report
+   with earlier ones (repeats recorded on other days or machines, oracle runs), so that one
+   page reports every repeat without keeping their logs.
 4. ``docs/results.md`` and its small PNGs, every number computed from the report files
    (the paper's own figures are quoted from its Table 1 and text); its one hand-written part,
    the discussion of why, is tools/results_discussion.md, included as it stands.
@@ -52,6 +55,9 @@ def main() -> int:
     ap.add_argument("--scenes", default="all", help="bench31 members (01,05,...) or all")
     ap.add_argument("--variants", default="base,bump,expand,orient")
     ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=0, help="seed of repeat 0 (repeat r uses seed + r)")
+    ap.add_argument("--add-reports", default="",
+                    help="eval reports of earlier runs (other seeds, oracle runs) to merge with this one")
     ap.add_argument("--duration", type=float, default=240.0)
     ap.add_argument("-j", "--jobs", type=int, default=2)
     ap.add_argument("-o", "--output", default=DEFAULT_OUTPUT)
@@ -70,7 +76,8 @@ def main() -> int:
     common = ["--duration", repr(args.duration), "-j", str(args.jobs), "-q"]
     if not args.skip_runs:
         _run([record, "sweep", "--suite", "bench31", "--scenes", _scene_ids(args.scenes), "--variants",
-              args.variants, "--repeats", str(args.repeats), "-o", str(out / "rgbd"), *common])
+              args.variants, "--repeats", str(args.repeats), "--seed", str(args.seed), "-o", str(out / "rgbd"),
+              *common])
         if args.mono_ckpt:
             _run([record, "sweep", "--suite", "bench31", "--scenes", args.mono_scenes, "--variants", "orient",
                   "--repeats", str(args.repeats), "--mode", "mono", "--depth-model", args.mono_ckpt,
@@ -84,7 +91,11 @@ def main() -> int:
                              capture_output=True, text=True)
         if res.returncode == 0:
             (out / "report" / "depth_eval.json").write_text(res.stdout.strip().splitlines()[-1] + "\n")
-    write_results(out / "report", Path(args.docs), args, Path(args.depth_results))
+    report = out / "report"
+    if args.add_reports:
+        report = out / "report_merged"
+        _run([replay, "merge", str(out / "report"), *args.add_reports.split(","), "-o", str(report), "--force"])
+    write_results(report, Path(args.docs), args, Path(args.depth_results))
     return 0
 
 
@@ -139,7 +150,10 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
          f"(a session ends early when nothing is left to explore), 160×120 camera. The paper: 31 scenes × 4 "
          "variants × 5 repeats, 240 s. Command:", "",
          f"    python tools/paper_experiment.py --scenes {args.scenes} --repeats {args.repeats} "
-         f"--duration {args.duration:g} -j {args.jobs}" + (f" --mono-ckpt {args.mono_ckpt}" if args.mono_ckpt else "")
+         + (f"--seed {args.seed} " if args.seed else "")
+         + f"--duration {args.duration:g} -j {args.jobs}"
+         + (f" --add-reports {args.add_reports}" if args.add_reports else "")
+         + (f" --mono-ckpt {args.mono_ckpt}" if args.mono_ckpt else "")
          + (f" --depth-results {args.depth_results}" if args.depth_results != DEFAULT_DEPTH_RESULTS else "")
          + (f" --depth-data {args.depth_data}" if args.depth_data != DEFAULT_DEPTH_DATA else "")
          + (f" -o {args.output}" if args.output != DEFAULT_OUTPUT else ""),
@@ -169,7 +183,8 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
           "![gains, small scenes](results/coverage_gains_small.png)",
           "![gains, large scenes](results/coverage_gains_large.png)", "",
           "## Which effects reproduce", ""]
-    L += _effects(rgbd)
+    L += _effects(ablation_rows)
+    L += ["", "## Oracle localisation", ""] + _oracle(rows, rgbd)
     L += ["", DISCUSSION.read_text(encoding="utf-8").rstrip("\n")]
     L += ["", "## Monocular mode", ""]
     if mono:
@@ -240,26 +255,90 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
     print(f"wrote {docs / 'results.md'}")
 
 
-def _effects(rgbd: dict) -> list[str]:
-    """Sentences on whether each of the paper's effects shows in our numbers (computed, not typed)."""
-    out = []
-    if "base" not in rgbd:
-        return ["The base variant was not run; no effect can be judged."]
-    b = rgbd["base"]
-    for v in ("bump", "expand", "orient"):
-        if v not in rgbd:
-            continue
-        e = rgbd[v]
-        p0, p = PAPER_TABLE["base"], PAPER_TABLE[v]
-        checks = [("tracking losses", e["losses"] - b["losses"], p[0] - p0[0], False),
-                  ("finished scenes", e["finished"] - b["finished"], p[1] - p0[1], True),
-                  ("average finish time", e["finish_time_s"] - b["finish_time_s"], p[2] - p0[2], False)]
-        parts = []
-        for name, ours, paper, _ in checks:
-            same = (ours == 0 and paper == 0) or (ours * paper > 0)
-            parts.append(f"{name} {'+' if ours >= 0 else ''}{ours:.2f} (paper {'+' if paper >= 0 else ''}"
-                         f"{paper:.2f}: {'same direction' if same else 'not reproduced'})")
-        out.append(f"- {PAPER_NAMES[v]} against the base version: " + "; ".join(parts) + ".")
+# each enhancement must not lower these against the variant before it beyond the interval
+# (finish time: not raise it); the paper also has losses falling from base to orient
+_EFFECT_NAMES = {"coverage_rel_large_240": ("large-flat relative coverage at 240 s", 100.0, " %", True),
+                 "finished": ("finished scenes", 1.0, "", True),
+                 "finish_time_s": ("average finish time", 1.0, " s", False),
+                 "losses": ("tracking losses", 1.0, "", False)}
+
+
+def _effect_words(e: dict, k: str) -> tuple[str, bool | None]:
+    """(``+1.2 % [-0.5, +3.0]``, whether the step does not go the wrong way beyond its 95 %
+    interval; None where the logs give no interval)."""
+    name, scale, unit, up = _EFFECT_NAMES[k]
+    d, ci = e[k]["diff"], e[k]["ci95"]
+    if d is None or ci is None:
+        return "–", None
+    text = f"{scale * d:+.2f}{unit} [{scale * ci[0]:+.2f}, {scale * ci[1]:+.2f}]"
+    return text, (ci[1] >= 0) if up else (ci[0] <= 0)
+
+
+def _effects(rows: list[dict]) -> list[str]:
+    """Whether each of the paper's effects holds in our sessions: each enhancement against the
+    variant before it, paired by scene, with 95 % bootstrap intervals over scenes and repeats
+    (replay.metrics.report.effects); computed, not typed."""
+    from replay.metrics.report import effects, effects_markdown
+
+    eff = effects(rows)
+    if not eff:
+        return ["Fewer than two variants ran; no effect can be judged."]
+    out = ["Each variant minus the one before it in the paper's order, paired by scene: the difference "
+           "and its 95 % bootstrap interval over scenes and, within each, over repeats:", "",
+           effects_markdown(eff).rstrip("\n"), ""]
+    for e in eff:
+        parts, held = [], []
+        for k in ("coverage_rel_large_240", "finished", "finish_time_s"):
+            text, ok = _effect_words(e, k)
+            parts.append(f"{_EFFECT_NAMES[k][0]} {text}")
+            held.append(ok)
+        verdict = ("holds (nothing worse beyond its interval)" if all(h is True for h in held) else
+                   "does not hold: " + ", ".join(_EFFECT_NAMES[k][0] for k, h in
+                                                 zip(("coverage_rel_large_240", "finished", "finish_time_s"), held)
+                                                 if h is False) + " worse beyond the interval"
+                   if any(h is False for h in held) else "cannot be judged (no interval)")
+        out.append(f"- {PAPER_NAMES.get(e['to'], e['to'])} after {PAPER_NAMES.get(e['from'], e['from'])}: "
+                   f"{'; '.join(parts)}. The paper's direction {verdict}.")
+    bo = effects([r for r in rows if r["variant"] in ("base", "orient")])
+    bo = [e for e in bo if e["from"] == "base" and e["to"] == "orient"]
+    if bo:
+        e = bo[0]
+        d, ci = e["losses"]["diff"], e["losses"]["ci95"]
+        p = PAPER_TABLE["orient"][0] - PAPER_TABLE["base"][0]
+        if d is not None and ci is not None:
+            fall = ("fall beyond the interval" if ci[1] < 0 else "fall, within the interval" if d < 0 else
+                    "do not fall")
+            out.append(f"- Tracking losses from base to orient: {d:+.2f} per run [{ci[0]:+.2f}, {ci[1]:+.2f}] "
+                       f"(the paper: {p:+.1f}): they {fall}.")
+    return out
+
+
+def _oracle(rows: list[dict], ablation: dict) -> list[str]:
+    """The oracle-localisation rows (the agent on the true pose; an ablation), each beside the
+    SLAM row of its variant; never averaged together."""
+    from replay.metrics.report import summarize
+
+    oracle = [r for r in rows if r["mode"] == "rgbd" and r.get("localisation") == "oracle"
+              and r["label"] == f"{r['variant']} [oracle]"]
+    if not oracle:
+        return ["No oracle-localisation sessions in this report."]
+    revs = sorted({r["revision"] for r in oracle if r.get("revision")})
+    out = ["The agent on the logged true pose instead of SLAM's (`--set recorder.localisation=oracle`); the "
+           "grid is still built from depth. These rows are never averaged with the SLAM rows. Oracle "
+           "sessions recorded at " + (", ".join(f"`{r}`" for r in revs) or "an unrecorded revision") + ".", "",
+           "| | sessions | repeats | C_rel small 240 s | C_rel large 240 s | finished | finish time (s) | "
+           "losses | map IoU |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+
+    def line(name, e):
+        fin = "–" if e["finished"] is None else f"{e['finished']:.2f} of {e['n_scenes']}"
+        ft = "–" if e["finish_time_s"] is None else f"{e['finish_time_s']:.0f}"
+        iou = "–" if e["map_iou"] is None else f"{e['map_iou']:.3f}"
+        return (f"| {name} | {e['n_sessions']} | {e['n_repeats']} | {_pct(e['coverage_rel_small']['240'])} | "
+                f"{_pct(e['coverage_rel_large']['240'])} | {fin} | {ft} | {e['losses']:.1f} | {iou} |")
+    for e in summarize(oracle).values():
+        out.append(line(f"{PAPER_NAMES.get(e['variant'], e['variant'])}, oracle pose", e))
+        if e["variant"] in ablation:
+            out.append(line(f"{PAPER_NAMES.get(e['variant'], e['variant'])}, SLAM", ablation[e["variant"]]))
     return out
 
 

@@ -263,14 +263,18 @@ def compare_markdown(rows: list[dict]) -> str:
 
 
 def report_markdown(summary: dict, rows: list[dict], figures: list[str], maps: list[str],
-                    compare: bool, warnings: Sequence[str] = ()) -> str:
-    """``report.md``: the table, the figures, every session, and what the numbers mean."""
+                    compare: bool, warnings: Sequence[str] = (), sources: Sequence[str] = ()) -> str:
+    """``report.md``: the table, the figures, every session, and what the numbers mean;
+    ``sources``: the reports a merged report was made of."""
     n = len(rows)
     scenes = len({r["scene"] for r in rows})
     durations = sorted({r["duration_s"] for r in rows})
     lines = ["# Exploration report", "",
              f"{plural(n, 'session')} over {plural(scenes, 'scene')}; session lengths "
              f"{durations[0]:.0f}–{durations[-1]:.0f} s.", ""]
+    if sources:
+        lines += [f"Merged by `vslam-replay merge` from the sessions of {plural(len(sources), 'report')}: "
+                  + ", ".join(f"`{s}`" for s in sources) + "; their map images stay in those reports.", ""]
     revs = revisions(rows)
     lines += [f"Code revision{'s' if len(revs) != 1 else ''} of the logs: "
               f"{', '.join(f'`{r}`' for r in revs) if revs else 'not recorded'}.", ""]
@@ -383,34 +387,15 @@ def revision_warnings(rows: list[dict]) -> list[str]:
     return out
 
 
-def write_report(metrics: list[SessionMetrics], out_dir: Path, *, compare: bool = False,
-                 map_images: bool = True, names: list[str] | None = None,
-                 include_incomplete: bool = False) -> tuple[dict, list[str]]:
-    """Write sessions.parquet, summary.json, table.md, coverage figures, map images and report.md.
-
-    Args:
-        names: each log's name in the report (unique; relative to the folder that holds them
-            all); the file names by default.
-        include_incomplete: average truncated and interrupted logs too (they are always listed,
-            flagged, in sessions.parquet and report.md).
-
-    Returns:
-        (summary, warning lines).
-    """
+def _write_tables(rows: list[dict], out_dir: Path, include_incomplete: bool,
+                  warnings: list[str]) -> tuple[dict, list[str]]:
+    """sessions.parquet, summary.json, effects.json, table.md and the coverage figures of
+    ``rows``; appends to ``warnings``.  Returns (summary, figure names)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from replay.metrics.plots import plot_coverage, plot_coverage_gains, plot_maps
+    from replay.metrics.plots import plot_coverage, plot_coverage_gains
 
-    groups, warnings = name_groups(metrics)
-    names = names or [os.path.basename(m.path) for m in metrics]
-    unsorted = []
-    for m, name, group in zip(metrics, names, groups):
-        row = session_row(m, name)
-        row["group"] = group
-        unsorted.append((row, m))
-    pairs = sorted(unsorted, key=lambda p: (p[0]["scene"], p[0]["group"], p[0]["mode"], p[0]["seed"], p[0]["path"]))
-    rows = [p[0] for p in pairs]
     pq.write_table(pa.Table.from_pylist(rows), out_dir / "sessions.parquet")
     left_out = [r for r in rows if r["incomplete"]]
     used = rows if include_incomplete else [r for r in rows if not r["incomplete"]]
@@ -438,6 +423,35 @@ def write_report(metrics: list[SessionMetrics], out_dir: Path, *, compare: bool 
                           title=f"{size} scenes ({'<' if size == 'small' else '≥'} 60 m²)")
             plot_coverage_gains(summary, size, out_dir / f"coverage_gains_{size}.png")
             figures += [f"coverage_{size}.png", f"coverage_gains_{size}.png"]
+    return summary, figures
+
+
+def write_report(metrics: list[SessionMetrics], out_dir: Path, *, compare: bool = False,
+                 map_images: bool = True, names: list[str] | None = None,
+                 include_incomplete: bool = False) -> tuple[dict, list[str]]:
+    """Write sessions.parquet, summary.json, table.md, coverage figures, map images and report.md.
+
+    Args:
+        names: each log's name in the report (unique; relative to the folder that holds them
+            all); the file names by default.
+        include_incomplete: average truncated and interrupted logs too (they are always listed,
+            flagged, in sessions.parquet and report.md).
+
+    Returns:
+        (summary, warning lines).
+    """
+    from replay.metrics.plots import plot_maps
+
+    groups, warnings = name_groups(metrics)
+    names = names or [os.path.basename(m.path) for m in metrics]
+    unsorted = []
+    for m, name, group in zip(metrics, names, groups):
+        row = session_row(m, name)
+        row["group"] = group
+        unsorted.append((row, m))
+    pairs = sorted(unsorted, key=lambda p: (p[0]["scene"], p[0]["group"], p[0]["mode"], p[0]["seed"], p[0]["path"]))
+    rows = [p[0] for p in pairs]
+    summary, figures = _write_tables(rows, out_dir, include_incomplete, warnings)
     maps = []
     if map_images:
         (out_dir / "maps").mkdir(exist_ok=True)
@@ -454,3 +468,95 @@ def write_report(metrics: list[SessionMetrics], out_dir: Path, *, compare: bool 
         (out_dir / "compare.md").write_text(compare_markdown(rows))
     (out_dir / "report.md").write_text(report_markdown(summary, rows, figures, maps, compare, warnings))
     return summary, warnings
+
+
+# what identifies one session of an experiment: two reports that both hold it would count it twice
+SESSION_KEY = ("scene", "group", "mode", "localisation", "seed")
+
+
+def read_report_rows(report: str | os.PathLike[str]) -> list[dict]:
+    """The session rows of a report written by ``vslam-replay eval`` (its sessions.parquet).
+
+    Raises:
+        VslamError: not such a report, or its sessions.parquet cannot be read.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from replay.errors import VslamError
+
+    p = Path(report)
+    f = p / "sessions.parquet"
+    if not p.is_dir():
+        raise VslamError(f"{report}: no such report folder")
+    if not f.is_file():
+        raise VslamError(f"{report}: not a report of vslam-replay eval (no sessions.parquet)")
+    try:
+        rows = pq.read_table(f).to_pylist()
+    except (OSError, pa.ArrowException) as err:
+        raise VslamError(f"{f}: cannot read it ({err})") from err
+    missing = [k for k in ("path",) + SESSION_KEY + ("label", "variant", "size", "incomplete", "losses",
+                                                    "finished", "coverage_rel_240") if rows and k not in rows[0]]
+    if missing:
+        raise VslamError(f"{f}: not a sessions table of vslam-replay eval (no column {', '.join(missing)})")
+    return rows
+
+
+def merge_rows(tables: Sequence[tuple[str, list[dict]]]) -> tuple[list[dict], list[str]]:
+    """The session rows of several reports as one table: (rows, warning lines).
+
+    Each row's ``path`` is prefixed with the name of the report it came from.  A session (scene,
+    experiment, mode, localisation, seed) held by two reports is counted once when the two rows
+    agree in everything but the path (one log evaluated twice), and refused when they differ:
+    averaging both would weigh that scene and seed double.
+
+    Raises:
+        VslamError: the reports' tables have different columns (written by different versions
+            of eval), or one session is in two reports with different results.
+    """
+    from replay.errors import VslamError
+
+    warnings: list[str] = []
+    first_name, first = next(((n, r) for n, r in tables if r), (None, []))
+    columns = set(first[0]) if first else set()
+    seen: dict[tuple, tuple[str, dict]] = {}
+    rows: list[dict] = []
+    for name, table in tables:
+        if table and set(table[0]) != columns:
+            miss, extra = sorted(columns - set(table[0])), sorted(set(table[0]) - columns)
+            raise VslamError(f"{name}: its sessions table has other columns than {first_name}'s ("
+                             + "; ".join(x for x in (f"missing {', '.join(miss)}" if miss else "",
+                                                    f"extra {', '.join(extra)}" if extra else "") if x)
+                             + "): written by another version of eval; evaluate its logs again")
+        own: set[tuple] = set()
+        for r in table:
+            key = tuple(r[k] for k in SESSION_KEY)
+            if key in seen and key not in own:
+                other_name, other = seen[key]
+                same = all(r[k] == other[k] for k in r if k != "path")
+                what = f"{r['scene']} {r['group']} ({r['mode']}, {r['localisation']}) seed {r['seed']}"
+                if not same:
+                    raise VslamError(f"{what} is in both {other_name} and {name}, with different results: "
+                                     "merge reports of different seeds or experiments")
+                warnings.append(f"{what} is in both {other_name} and {name} with the same results: counted once")
+                continue
+            own.add(key)
+            seen.setdefault(key, (name, r))
+            rows.append(dict(r, path=f"{name}/{r['path']}"))
+    rows.sort(key=lambda r: (r["scene"], r["group"], r["mode"], r["seed"], r["path"]))
+    return rows, warnings
+
+
+def write_merged_report(tables: Sequence[tuple[str, list[dict]]], out_dir: Path, *,
+                        include_incomplete: bool = False) -> tuple[dict, list[str], int]:
+    """A report (sessions.parquet, summary.json, effects.json, table.md, coverage figures,
+    report.md) over the sessions of several reports, as if eval had read all their logs at
+    once; map images are not copied.  Returns (summary, warning lines, sessions)."""
+    rows, warnings = merge_rows(tables)
+    if not rows:
+        from replay.errors import VslamError
+        raise VslamError("the reports hold no sessions")
+    summary, figures = _write_tables(rows, out_dir, include_incomplete, warnings)
+    (out_dir / "report.md").write_text(report_markdown(summary, rows, figures, [], False, warnings,
+                                                       sources=[n for n, _ in tables]))
+    return summary, warnings, len(rows)

@@ -243,7 +243,7 @@ def test_merge_refuses_one_session_with_two_results_and_bad_reports_in_one_line(
     torn.mkdir()
     (torn / "sessions.parquet").write_bytes((r["s0"] / "sessions.parquet").read_bytes()[:200])
     capsys.readouterr()
-    for bad, says in ((tmp_path / "report_other", "with different results"), (torn, "cannot read"),
+    for bad, says in ((tmp_path / "report_other", "with different losses, coverage_abs_15"), (torn, "cannot read"),
                       (tmp_path / "logs_s1", "no sessions.parquet"), (tmp_path / "nothing", "no such report")):
         out = tmp_path / "merged"
         assert main(["merge", str(r["s0"]), str(bad), "-o", str(out)]) == 2, bad

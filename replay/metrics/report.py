@@ -533,10 +533,11 @@ def merge_rows(tables: Sequence[tuple[str, list[dict]]]) -> tuple[list[dict], li
             key = tuple(r[k] for k in SESSION_KEY)
             if key in seen and key not in own:
                 other_name, other = seen[key]
-                same = all(r[k] == other[k] for k in r if k != "path")
+                differ = [k for k in r if k != "path" and r[k] != other[k]]
                 what = f"{r['scene']} {r['group']} ({r['mode']}, {r['localisation']}) seed {r['seed']}"
-                if not same:
-                    raise VslamError(f"{what} is in both {other_name} and {name}, with different results: "
+                if differ:
+                    raise VslamError(f"{what} is in both {other_name} and {name}, with different "
+                                     f"{', '.join(differ[:3])}{', …' if len(differ) > 3 else ''}: "
                                      "merge reports of different seeds or experiments")
                 warnings.append(f"{what} is in both {other_name} and {name} with the same results: counted once")
                 continue

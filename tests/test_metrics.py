@@ -25,12 +25,13 @@ def _grid(known: int, shape=(40, 50), occupied: int = 0) -> OccupancyGrid:
 
 def _hand_log(path, counts_at: dict[float, int], gt_known: int = 1000, variant: str = "orient", seed: int = 0,
               scene: str = "bench31/03", area: float = 32.0, losses_at: dict[float, int] | None = None,
-              result: dict | None = None):
+              result: dict | None = None, localisation: str = "slam"):
     losses_at = losses_at or {}
     with LogWriter(path) as log:
         if result is not None:
             log.add_metadata("result", result)
-        log.add_metadata("session", {"scene": scene, "variant": variant, "mode": "rgbd", "seed": str(seed)})
+        log.add_metadata("session", {"scene": scene, "variant": variant, "mode": "rgbd", "seed": str(seed),
+                                     "localisation": localisation})
         log.add_metadata("scene", {"spec": json.dumps({"id": scene, "area_m2": area})})
         log.write("/tf_static", [Transform("world", "map", np.eye(4))], 0)
         log.write("/ground_truth/map", _grid(gt_known, occupied=100), 0, frame_id="world")
@@ -254,3 +255,37 @@ def test_merge_refuses_one_session_with_two_results_and_bad_reports_in_one_line(
     assert main(["merge", str(r["s0"]), str(r["s12"]), "-o", str(r["all"])]) == 2
     assert main(["merge", str(r["s0"]), str(r["s12"]), "-o", str(r["s0"]), "--force"]) == 2
     assert (r["s0"] / "sessions.parquet").read_bytes()[:4] == b"PAR1"
+
+
+def test_the_results_page_reports_effects_with_intervals_and_keeps_oracle_rows_apart(split_reports):
+    """tools/paper_experiment.py's page over a merged report: SLAM rows of two variants and
+    oracle rows of one; the oracle sessions (all finished) never enter the ablation's table."""
+    import argparse
+
+    import paper_experiment
+    from replay.cli import main
+
+    tmp_path, r = split_reports
+    d = tmp_path / "logs_oracle"
+    d.mkdir()
+    for sc, area in (("bench31/03", 32.0), ("bench31/20", 90.0)):
+        _hand_log(d / f"oracle_{sc[-2:]}.mcap", {15.0: 990, 90.0: 1000}, variant="orient", scene=sc, area=area,
+                  localisation="oracle", result={"done": "true", "duration_s": "90.0", "end_reason": "explored"})
+    assert main(["eval", str(d), "-o", str(tmp_path / "report_oracle"), "--no-maps", "-q"]) == 0
+    merged = tmp_path / "merged"
+    assert main(["merge", str(r["s0"]), str(r["s12"]), str(tmp_path / "report_oracle"), "-o", str(merged)]) == 0
+    args = argparse.Namespace(scenes="03,20", repeats=1, seed=2, duration=240.0, jobs=2, mono_ckpt=None,
+                              depth_results="none", depth_data="none", output="runs/paper",
+                              add_reports="r_s0,r_s12")
+    paper_experiment.write_results(merged, tmp_path / "docs", args, tmp_path / "none.json")
+    page = (tmp_path / "docs" / "results.md").read_text()
+    summary = json.loads((r["all"] / "summary.json").read_text())
+    # Table 1 is the SLAM sessions' (orient reaches 95 % in some of them), not moved by the
+    # oracle rows, which all finished, 15 s in
+    fin = summary["orient"]["finished"]
+    assert f"| Orientation coef | {summary['orient']['losses']:.1f} | 10.4 | {fin:.2f} of 2 |" in page
+    assert 0 < fin < 2
+    assert "| Orientation coef, oracle pose | 2 | 1 | 100.0 % | 100.0 % | 2.00 of 2 | 15 | 0.0 |" in page
+    assert f"| Orientation coef, SLAM | 6 | 3 | – | – | {fin:.2f} of 2 |" in page
+    assert "base → orient" in page and "[" in page.split("base → orient")[1].splitlines()[0]
+    assert "--seed 2" in page and "--add-reports r_s0,r_s12" in page

@@ -142,6 +142,14 @@ class SlamConfig:
     odom_feature_check_rotation: float = param(2.0, "Odom/FeatureCheck: largest difference (deg) between the "
                                                "dense and the corners' frame-to-frame turn",
                                                key="Odom/FeatureCheckRotation", range=(0.0, 180.0))
+    odom_feature_check_drift: float = param(0.0, "Odom/FeatureCheck over several frames: the corners' "
+                                            "frame-to-frame steps are chained from the reference keyframe, and "
+                                            "where the frame's heading in the keyframe differs from the chain's "
+                                            "by more than this (deg), the frame is registered again from the "
+                                            "chain's pose, and takes the chain's heading if that disagrees too "
+                                            "(a dense estimate that turns a fraction of a degree a frame, each "
+                                            "under Odom/FeatureCheckRotation, while the robot drives straight; "
+                                            "0 = off)", key="Odom/FeatureCheckDrift", range=(0.0, 180.0))
     odom_feature_check_corners: int = param(500, "Odom/FeatureCheck: corners tracked (the strongest, at least "
                                             "5 px apart)", key="Odom/FeatureCheckCorners", range=(3, 10000))
     odom_feature_check_inliers: int = param(50, "Odom/FeatureCheck: corners' inliers needed to overrule the "

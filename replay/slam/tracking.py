@@ -52,6 +52,9 @@ class Tracker:
         self._period = 0.0                   # time since the previous frame (s)
         self._prev_gray: np.ndarray | None = None   # the previous frame (Odom/FeatureFallback)
         self._prev_depth: np.ndarray | None = None
+        # the frame in the reference keyframe by the corners' steps alone (Odom/FeatureCheckDrift);
+        # None once a frame had no corner step, until the next keyframe
+        self._chain: np.ndarray | None = None
         # the per-frame degeneracy check samples about 40 x 30 normals whatever the image size
         self._coarse_step = max(2, camera.width // 40)
 
@@ -83,6 +86,7 @@ class Tracker:
         self.T_ref_cur = np.eye(4)
         self.pose = pose.copy()
         self._last_fitness = 1.0             # the keyframe registers perfectly on itself
+        self._chain = np.eye(4)
 
     def place(self, kid: int, T: np.ndarray) -> None:
         """Relocalised: the frame is at ``T`` in keyframe ``kid``, its motion unknown."""
@@ -90,10 +94,12 @@ class Tracker:
         self.T_ref_cur = T
         self.pose = self.memory.pose(kid) @ T
         self.velocity = np.eye(4)
+        self._chain = None
 
     def stop(self) -> None:
         """Lost: the motion guess is forgotten."""
         self.velocity = np.eye(4)
+        self._chain = None
 
     def follow_graph(self) -> None:
         """The graph moved the keyframes: the pose follows its reference."""
@@ -242,6 +248,7 @@ class Tracker:
             return reg
         guess = self.guess()
         step = self._corner_step(gray, c.odom_feature_check_corners, c.odom_feature_check_inliers)
+        self._chain = None if step is None or self._chain is None else self._chain @ step
         if step is None:
             return reg
 
@@ -249,13 +256,35 @@ class Tracker:
             dt, dr = delta_between(np.linalg.inv(self.T_ref_cur) @ r.T, step)
             return dt <= c.odom_feature_check_translation and dr <= math.radians(c.odom_feature_check_rotation)
 
-        if agrees(reg):
-            return reg
         kf = self.memory[self.ref]
-        again = self.odom.register(cur, kf.rgbd, self.T_ref_cur @ step, self._method)
-        if self.plausible(again, guess) and agrees(again):
+        if not agrees(reg):
+            again = self.odom.register(cur, kf.rgbd, self.T_ref_cur @ step, self._method)
+            if self.plausible(again, guess) and agrees(again):
+                reg = again
+            else:
+                reg = self._corner_registration(step, guess) or reg
+        return self._check_drift(cur, reg, guess)
+
+    def _check_drift(self, cur, reg: Registration, guess: np.ndarray) -> Registration:
+        """Odom/FeatureCheckDrift: ``reg``, or, where its heading in the reference keyframe has
+        drifted from the corners' chain, the frame registered again from the chain, or ``reg``
+        turned to the chain's heading."""
+        limit = math.radians(self.cfg.odom_feature_check_drift)
+        chain = self._chain
+        if limit <= 0.0 or chain is None or delta_between(chain, reg.T)[1] <= limit:
+            return reg
+        again = self.odom.register(cur, self.memory[self.ref].rgbd, chain, self._method)
+        if self.plausible(again, guess) and delta_between(chain, again.T)[1] <= 0.5 * limit:
             return again
-        return self._corner_registration(step, guess) or reg
+        # the heading is what breaks maps, and the corners' forward motion is the noisier one:
+        # keep the dense position, take the chain's heading
+        T = reg.T.copy()
+        T[:3, :3] = chain[:3, :3]
+        turned = Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
+        if not self.plausible(turned, guess):
+            return reg
+        self.n_feature_steps += 1
+        return turned
 
     def _corner_step(self, gray: np.ndarray | None, corners: int, inliers: int) -> np.ndarray | None:
         """The motion since the previous frame from corners tracked into this one

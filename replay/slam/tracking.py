@@ -273,6 +273,11 @@ class Tracker:
         chain = self._chain
         if limit <= 0.0 or chain is None or delta_between(chain, reg.T)[1] <= limit:
             return reg
+        if planar_delta(chain)[1] > math.radians(self.cfg.odom_feature_check_rotation):
+            # on a turn the chain of a few noisy steps is no better than the dense estimate
+            # (bench31/19, SLAM, seed 0: 3.4° lost at 37 s by snapping to it); a straight
+            # drive is where a slow drift hides under the per-frame check
+            return reg
         again = self.odom.register(cur, self.memory[self.ref].rgbd, chain, self._method)
         if self.plausible(again, guess) and delta_between(chain, again.T)[1] <= 0.5 * limit:
             return again

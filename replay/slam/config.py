@@ -150,7 +150,8 @@ class SlamConfig:
                                             "(a dense estimate that turns a fraction of a degree a frame, each "
                                             "under Odom/FeatureCheckRotation, while the robot drives straight); "
                                             "only while the chain has turned less than "
-                                            "Odom/FeatureCheckRotation since the keyframe (0 = off)", key="Odom/FeatureCheckDrift", range=(0.0, 180.0))
+                                            "Odom/FeatureCheckRotation since the keyframe (0 = off)",
+                                            key="Odom/FeatureCheckDrift", range=(0.0, 180.0))
     odom_feature_check_corners: int = param(500, "Odom/FeatureCheck: corners tracked (the strongest, at least "
                                             "5 px apart)", key="Odom/FeatureCheckCorners", range=(3, 10000))
     odom_feature_check_inliers: int = param(50, "Odom/FeatureCheck: corners' inliers needed to overrule the "

@@ -183,11 +183,15 @@ def test_eval_keeps_experiments_apart_and_counts_each_log_once(recorded_log, tmp
     # c1/s.mcap named twice (folder and file): counted once
     assert replay(["eval", str(c1), str(c1 / "s.mcap"), str(c2), "-o", str(out), "--compare"]) == 0
     err = capsys.readouterr().err
-    assert "counted once" in err and "robot.forward_speed" in err
+    assert "counted once" in err
     rows = pq.read_table(out / "sessions.parquet").to_pylist()
     assert sorted(r["path"] for r in rows) == ["c1/s.mcap", "c2/s.mcap"]
-    groups = sorted(r["group"] for r in rows)
-    assert groups[0] != groups[1] and all("robot.forward_speed=" in g and "planner.algorithm=" in g for g in groups)
+    group = {r["path"]: r["group"] for r in rows}
+    # the keys set away from the preset are named in c2's label (and not again in braces);
+    # c1, the preset, names neither
+    assert group["c1/s.mcap"] != group["c2/s.mcap"]
+    assert "[set: planner.algorithm=\"a_star\", robot.forward_speed=0.5]" in group["c2/s.mcap"]
+    assert group["c2/s.mcap"].count("robot.forward_speed") == 1 and "robot.forward_speed" not in group["c1/s.mcap"]
     summary = json.loads((out / "summary.json").read_text())
     assert sorted(e["n_sessions"] for e in summary.values()) == [1, 1]
     # one map per log, and --compare shows both sessions of scene bench31/03, seed 0

@@ -188,6 +188,11 @@ class SlamConfig:
                                          "lost) must be confirmed by appearance: ORB + PnP against the "
                                          "keyframe within 0.3 m and 10° of the registration (180: never)",
                                          key="RGBD/RelocAppearanceTurn", range=(0.0, 180.0))
+    reloc_photometric: float = param(0.0, "a relocalisation that RGBD/RelocAppearanceTurn asks to confirm by "
+                                     "appearance and whose view ORB + PnP cannot solve is confirmed when the grey "
+                                     "values of the two views, warped by the dense result, correlate at least this "
+                                     "much (normalised cross-correlation; 0 = never)",
+                                     key="RGBD/RelocPhotometric", range=(0.0, 1.0))
     reloc_max_candidates: int = param(4, "keyframes tried per lost frame (nearest first, then by "
                                       "appearance)", key="RGBD/MaxLocalRetrieved", range=(1, 100))
     reloc_min_fitness: float = param(0.65, "dense registration fitness needed to accept a "

@@ -26,6 +26,37 @@ from replay.slam.tracking import Tracker
 _APPEARANCE_EVERY = 3
 
 
+def photometric_agreement(rgb: np.ndarray, depth: np.ndarray, kf_rgb: np.ndarray, kf_depth: np.ndarray,
+                          camera, T_bc: np.ndarray, T: np.ndarray, step: int = 2) -> tuple[float, int]:
+    """Zero-mean normalised cross-correlation of the grey values of this view and the keyframe's,
+    over this view's pixels seen by the keyframe at ``T`` (this view's base in the keyframe's),
+    with consistent depth: (NCC, pixels compared); (0, n) where either side is plain."""
+    d = depth[::step, ::step].astype(np.float64)
+    vs, us = np.mgrid[0:depth.shape[0]:step, 0:depth.shape[1]:step]
+    ok = (d > 0.1) & (d < 8.0)
+    x = (us - camera.cx) / camera.fx * d
+    y = (vs - camera.cy) / camera.fy * d
+    P = np.stack([x[ok], y[ok], d[ok], np.ones(int(ok.sum()))])
+    Q = (np.linalg.inv(T_bc) @ T @ T_bc) @ P
+    z = Q[2]
+    front = z > 0.1
+    u2 = np.rint(camera.fx * Q[0] / np.where(front, z, 1.0) + camera.cx).astype(int)
+    v2 = np.rint(camera.fy * Q[1] / np.where(front, z, 1.0) + camera.cy).astype(int)
+    inside = front & (u2 >= 0) & (u2 < kf_depth.shape[1]) & (v2 >= 0) & (v2 < kf_depth.shape[0])
+    u2, v2, z = u2[inside], v2[inside], z[inside]
+    kd = kf_depth[v2, u2]
+    seen = np.abs(kd - z) < 0.05 + 0.05 * z
+    if int(seen.sum()) < 50:
+        return 0.0, int(seen.sum())
+    g = (rgb.astype(np.float64) @ [0.299, 0.587, 0.114])[::step, ::step][ok][inside][seen]
+    h = (kf_rgb.astype(np.float64) @ [0.299, 0.587, 0.114])[v2[seen], u2[seen]]
+    g, h = g - g.mean(), h - h.mean()
+    sg, sh = float(np.sqrt((g * g).mean())), float(np.sqrt((h * h).mean()))
+    if sg < 2.0 or sh < 2.0:
+        return 0.0, g.size
+    return float((g * h).mean() / (sg * sh)), g.size
+
+
 class Relocaliser:
     """Finds a lost frame in :class:`Memory` and puts the :class:`Tracker` there."""
 
@@ -48,6 +79,7 @@ class Relocaliser:
                 query.append(mem.extract(rgb, depth))
             return query[0]
 
+        self._view = (rgb, depth)
         tried: set[int] = set()
         near = []
         for kf in mem.keyframes:
@@ -98,9 +130,16 @@ class Relocaliser:
             if pnp is None:
                 pnp, _ = self.memory.pnp_guess(features(), self.memory[kid])
             if pnp is None:
-                return None
-            dt, dr = delta_between(pnp, reg.T)
-            if dt > 0.3 or dr > math.radians(10.0):
-                return None
+                if c.reloc_photometric <= 0.0:
+                    return None
+                kf = self.memory[kid]
+                ncc, n = photometric_agreement(self._view[0], self._view[1], kf.rgb, kf.depth, self.tracker.camera,
+                                               self.memory.odom.T_bc, reg.T)
+                if ncc < c.reloc_photometric or n < 500:
+                    return None
+            else:
+                dt, dr = delta_between(pnp, reg.T)
+                if dt > 0.3 or dr > math.radians(10.0):
+                    return None
         self.tracker.place(kid, reg.T)
         return reg

@@ -504,3 +504,24 @@ def test_a_turn_that_reverses_after_the_look_around_keeps_the_heading_with_the_r
         assert dyaw < 1.0 and dist < 0.05
     else:
         assert dyaw > 3.0
+
+
+def test_a_straight_drive_along_a_patterned_wall_keeps_its_heading_with_the_check_over_several_frames(tmp_path):
+    """bench31/15, orient, seed 0, closed loop: from 21.9 s the robot drives straight along a wall
+    with a repeated diamond pattern, and the dense steps turn -0.2 to -0.9° a frame, each under the
+    per-frame check's 2°, while the corners measure the true 0°: 9° of heading lost by 24 s, and
+    the rotated map later walls the flat off (the ablation's session ends done at 76.8 %).
+    Replayed with Odom/FeatureCheckDrift 0.5° (off by default), the corners chained from the
+    keyframe hold the heading.  The recorded estimate is the default's (replay is bit-exact), so
+    its error is asserted too: if this scene stops showing the drift, the test must move."""
+    from recorder.cli import main as record
+    from replay.cli import main as replay
+    from replay.metrics.trajectory import trajectory_error
+
+    log, out = tmp_path / "s.mcap", tmp_path / "d.mcap"
+    assert record(["session", "--scene", "bench31/15", "--variant", "orient", "--duration", "25", "--seed", "0",
+                   "-q", "-o", str(log)]) == 0
+    assert replay(["slam", str(log), "--set", "Odom/FeatureCheckDrift=0.5", "-o", str(out), "-q"]) == 0
+    assert trajectory_error(log).yaw_err_deg_max > 5.0
+    fixed = trajectory_error(out)
+    assert fixed.yaw_err_deg_max < 2.0 and fixed.ate_rmse_m < 0.05

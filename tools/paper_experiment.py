@@ -241,7 +241,7 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
               f"| {m['abs_rel']:.3f} | {m['sq_rel']:.3f} | {m['rmse']:.3f} | {m['rmse_log']:.3f} | {m['delta1']:.3f} | "
               f"{m['delta2']:.3f} | {m['delta3']:.3f} |"]
     L += ["", "## Sessions", "", f"All {len(rows)} sessions, one row each, are in `sessions.parquet` of the "
-          f"report folder ({report}); per-session map images are in its `maps/`. Bumps are collisions: "
+          f"report folder ({report}); {_maps_where(report)}. Bumps are collisions: "
           "runs of control ticks whose forward step a contact stopped, from the logged commands and true "
           "poses (pushing against a wall for a minute is one).", "",
           "| scene | m² | variant | mode | C_rel 240 s | aligned | finish (s) | losses | bumps | path (m) |",
@@ -272,6 +272,17 @@ def _effect_words(e: dict, k: str) -> tuple[str, bool | None]:
         return "–", None
     text = f"{scale * d:+.2f}{unit} [{scale * ci[0]:+.2f}, {scale * ci[1]:+.2f}]"
     return text, (ci[1] >= 0) if up else (ci[0] <= 0)
+
+
+def _maps_where(report: Path) -> str:
+    """Where the per-session map images are: a merged report keeps none, the eval of this run's
+    logs beside it does."""
+    if (report / "maps").is_dir():
+        return "per-session map images are in its `maps/`"
+    if (report.parent / "report" / "maps").is_dir():
+        return (f"per-session map images of this run's sessions are in `{report.parent / 'report' / 'maps'}/` "
+                "(a merged report keeps none; those of the reports merged in are not in git)")
+    return "no per-session map images were written"
 
 
 def _effects(rows: list[dict]) -> list[str]:

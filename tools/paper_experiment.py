@@ -245,12 +245,13 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
           f"report folder ({report}); {_maps_where(report)}. Bumps are collisions: "
           "runs of control ticks whose forward step a contact stopped, from the logged commands and true "
           "poses (pushing against a wall for a minute is one).", "",
-          "| scene | m² | variant | mode | C_rel 240 s | aligned | finish (s) | losses | bumps | path (m) |",
-          "|---|---:|---|---|---:|---:|---:|---:|---:|---:|"]
-    for r in sorted(rows, key=lambda r: (r["mode"], r["scene"], r["label"])):
+          "| scene | m² | variant | mode | seed | C_rel 240 s | aligned | finish (s) | losses | bumps | path (m) |",
+          "|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in sorted(rows, key=lambda r: (r["mode"], r["scene"], r["label"], r["seed"])):
         fin = "–" if r["finish_time_s"] is None else f"{r['finish_time_s']:.0f}"
         bumps = "–" if r.get("bumps") is None else str(r["bumps"])
-        L.append(f"| {r['scene']} | {r['area_m2']:.0f} | {r['label']} | {r['mode']} | {_pct(r['coverage_rel_240'])} | "
+        L.append(f"| {r['scene']} | {r['area_m2']:.0f} | {r['label']} | {r['mode']} | {r['seed']} | "
+                 f"{_pct(r['coverage_rel_240'])} | "
                  f"{_pct(r['coverage_aligned'])} | {fin} | {r['losses']} | {bumps} | {r['path_length_m']:.1f} |")
     (docs / "results.md").write_text("\n".join(x for x in L if x is not None) + "\n")
     print(f"wrote {docs / 'results.md'}")

@@ -258,11 +258,10 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
 
 
 # each enhancement must not lower these against the variant before it beyond the interval
-# (finish time: not raise it); the paper also has losses falling from base to orient
+# (finish time: not raise it); losses are judged from base to orient, below
 _EFFECT_NAMES = {"coverage_rel_large_240": ("large-flat relative coverage at 240 s", 100.0, " %", True),
                  "finished": ("finished scenes", 1.0, "", True),
-                 "finish_time_s": ("average finish time", 1.0, " s", False),
-                 "losses": ("tracking losses", 1.0, "", False)}
+                 "finish_time_s": ("average finish time", 1.0, " s", False)}
 
 
 def _effect_words(e: dict, k: str) -> tuple[str, bool | None]:
@@ -301,15 +300,17 @@ def _effects(rows: list[dict]) -> list[str]:
            effects_markdown(eff).rstrip("\n"), ""]
     for e in eff:
         parts, held = [], []
-        for k in ("coverage_rel_large_240", "finished", "finish_time_s"):
+        for k in _EFFECT_NAMES:
             text, ok = _effect_words(e, k)
             parts.append(f"{_EFFECT_NAMES[k][0]} {text}")
             held.append(ok)
-        verdict = ("holds (nothing worse beyond its interval)" if all(h is True for h in held) else
-                   "does not hold: " + ", ".join(_EFFECT_NAMES[k][0] for k, h in
-                                                 zip(("coverage_rel_large_240", "finished", "finish_time_s"), held)
-                                                 if h is False) + " worse beyond the interval"
-                   if any(h is False for h in held) else "cannot be judged (no interval)")
+        worse = [_EFFECT_NAMES[k][0] for k, h in zip(_EFFECT_NAMES, held) if h is False]
+        if worse:
+            verdict = f"does not hold: {', '.join(worse)} worse beyond the interval"
+        elif all(h is True for h in held):
+            verdict = "holds (nothing worse beyond its interval)"
+        else:
+            verdict = "cannot be judged (no interval)"
         out.append(f"- {PAPER_NAMES.get(e['to'], e['to'])} after {PAPER_NAMES.get(e['from'], e['from'])}: "
                    f"{'; '.join(parts)}. The paper's direction {verdict}.")
     bo = effects([r for r in rows if r["variant"] in ("base", "orient")])

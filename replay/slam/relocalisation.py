@@ -24,6 +24,7 @@ from replay.slam.tracking import Tracker
 
 # every n-th lost frame also tries appearance (ORB + PnP) against all keyframes
 _APPEARANCE_EVERY = 3
+_GREY = np.array([0.299, 0.587, 0.114])   # ITU-R 601 luma weights of RGB
 
 
 def photometric_agreement(rgb: np.ndarray, depth: np.ndarray, kf_rgb: np.ndarray, kf_depth: np.ndarray,
@@ -48,8 +49,9 @@ def photometric_agreement(rgb: np.ndarray, depth: np.ndarray, kf_rgb: np.ndarray
     seen = np.abs(kd - z) < 0.05 + 0.05 * z
     if int(seen.sum()) < 50:
         return 0.0, int(seen.sum())
-    g = (rgb.astype(np.float64) @ [0.299, 0.587, 0.114])[::step, ::step][ok][inside][seen]
-    h = (kf_rgb.astype(np.float64) @ [0.299, 0.587, 0.114])[v2[seen], u2[seen]]
+    # grey values of the compared pixels only (the conversion per pixel is the same either way)
+    g = rgb[::step, ::step][ok][inside][seen].astype(np.float64) @ _GREY
+    h = kf_rgb[v2[seen], u2[seen]].astype(np.float64) @ _GREY
     g, h = g - g.mean(), h - h.mean()
     sg, sh = float(np.sqrt((g * g).mean())), float(np.sqrt((h * h).mean()))
     if sg < 2.0 or sh < 2.0:
@@ -79,7 +81,7 @@ class Relocaliser:
                 query.append(mem.extract(rgb, depth))
             return query[0]
 
-        self._view = (rgb, depth)
+        view = (rgb, depth)
         tried: set[int] = set()
         near = []
         for kf in mem.keyframes:
@@ -98,7 +100,7 @@ class Relocaliser:
                 _, kid, guess = near[(start + i) % len(near)]
                 tried.add(kid)
                 reg = mem.verify(cur, mem[kid], guess)
-                if reg is not None and self._relocalised(kid, reg, features, lost_s) is not None:
+                if reg is not None and self._relocalised(kid, reg, features, lost_s, view) is not None:
                     return reg
         if lost_frames % _APPEARANCE_EVERY:
             return None
@@ -110,12 +112,13 @@ class Relocaliser:
             if pnp_guess is None:
                 continue
             reg = mem.verify(cur, mem[kid], pnp_guess)
-            if reg is not None and self._relocalised(kid, reg, features, lost_s, pnp_guess) is not None:
+            if reg is not None and self._relocalised(kid, reg, features, lost_s, view, pnp_guess) is not None:
                 return reg
         return None
 
     def _relocalised(self, kid: int, reg: Registration, features: Callable[[], feat.Features],
-                     lost_s: float, pnp: np.ndarray | None = None) -> Registration | None:
+                     lost_s: float, view: tuple[np.ndarray, np.ndarray],
+                     pnp: np.ndarray | None = None) -> Registration | None:
         # the robot cannot have gone far while lost: a symmetric corridor seen the other way
         # round registers well too
         c = self.cfg
@@ -133,7 +136,7 @@ class Relocaliser:
                 if c.reloc_photometric <= 0.0:
                     return None
                 kf = self.memory[kid]
-                ncc, n = photometric_agreement(self._view[0], self._view[1], kf.rgb, kf.depth, self.tracker.camera,
+                ncc, n = photometric_agreement(view[0], view[1], kf.rgb, kf.depth, self.tracker.camera,
                                                self.memory.odom.T_bc, reg.T)
                 if ncc < c.reloc_photometric or n < 500:
                     return None

@@ -525,3 +525,27 @@ def test_a_straight_drive_along_a_patterned_wall_keeps_its_heading_with_the_chec
     assert trajectory_error(log).yaw_err_deg_max > 5.0
     fixed = trajectory_error(out)
     assert fixed.yaw_err_deg_max < 2.0 and fixed.ate_rmse_m < 0.05
+
+
+@pytest.mark.slow   # a minute: 60 s recorded in closed loop, then replayed; the option is off by default
+def test_a_short_turn_after_a_drive_keeps_its_heading_with_the_check_on_turns(tmp_path):
+    """bench31/31, orient, seed 0, closed loop: at 57.6 s, after a drive, the robot turns right
+    three ticks (9°).  The corners tracked from frame to frame measure -2.97°, -2.79°, -3.07° (51-62
+    inliers), the dense steps -1.46°, -1.10°, -3.28°: each within the per-frame check's 2°, 3° of
+    heading lost, fixed in by the keyframe taken on the turn, and the same again on the next
+    three ticks at 58.7 s: 9° off by 59 s, the map of the flat's west half drawn rotated.  On a
+    frame whose corners turned more than the check's own limit, Odom/FeatureCheckTurn 1° (off by
+    default) holds the dense turn to within 1° of theirs.  The recorded estimate is the default's
+    (replay is bit-exact), so its error is asserted too: if the scene stops showing the fault, the
+    test must move."""
+    from recorder.cli import main as record
+    from replay.cli import main as replay
+    from replay.metrics.trajectory import trajectory_error
+
+    log, out = tmp_path / "s.mcap", tmp_path / "t.mcap"
+    assert record(["session", "--scene", "bench31/31", "--variant", "orient", "--duration", "60", "--seed", "0",
+                   "-q", "-o", str(log)]) == 0
+    assert replay(["slam", str(log), "--set", "Odom/FeatureCheckTurn=1", "-o", str(out), "-q"]) == 0
+    assert trajectory_error(log).yaw_err_deg_max > 6.0
+    fixed = trajectory_error(out)
+    assert fixed.yaw_err_deg_max < 3.5

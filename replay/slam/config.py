@@ -142,6 +142,11 @@ class SlamConfig:
     odom_feature_check_rotation: float = param(2.0, "Odom/FeatureCheck: largest difference (deg) between the "
                                                "dense and the corners' frame-to-frame turn",
                                                key="Odom/FeatureCheckRotation", range=(0.0, 180.0))
+    odom_feature_check_turn: float = param(0.0, "Odom/FeatureCheck on a frame whose corners turned at least "
+                                           "Odom/FeatureCheckRotation (a turn, not noise): largest difference "
+                                           "(deg) between the dense and the corners' turn (0 = "
+                                           "Odom/FeatureCheckRotation)", key="Odom/FeatureCheckTurn",
+                                           range=(0.0, 180.0))
     odom_feature_check_drift: float = param(0.0, "Odom/FeatureCheck over several frames: the corners' "
                                             "frame-to-frame steps are chained from the reference keyframe, and "
                                             "where the frame's heading in the keyframe differs from the chain's "

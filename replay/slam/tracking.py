@@ -252,9 +252,18 @@ class Tracker:
         if step is None:
             return reg
 
+        limit = math.radians(c.odom_feature_check_rotation)
+        if c.odom_feature_check_turn > 0.0 and planar_delta(step)[1] >= limit:
+            # Odom/FeatureCheckTurn: the corners turned more than the check's own limit, which is no
+            # noise of theirs; there a dense step that keeps half the turn passes a 2° check frame
+            # after frame (bench31/31, SLAM, orient, seed 0, 57.5-57.8 s: the corners -2.97°,
+            # -2.79°, -3.07° with 51-62 inliers, dense -1.46°, -1.10°, -3.28°: 3° lost in one
+            # 9° turn, fixed in by the next keyframe)
+            limit = min(limit, math.radians(c.odom_feature_check_turn))
+
         def agrees(r: Registration) -> bool:
             dt, dr = delta_between(np.linalg.inv(self.T_ref_cur) @ r.T, step)
-            return dt <= c.odom_feature_check_translation and dr <= math.radians(c.odom_feature_check_rotation)
+            return dt <= c.odom_feature_check_translation and dr <= limit
 
         kf = self.memory[self.ref]
         if not agrees(reg):

@@ -514,17 +514,23 @@ def test_a_straight_drive_along_a_patterned_wall_keeps_its_heading_with_the_chec
     Replayed with Odom/FeatureCheckDrift 0.5° (off by default), the corners chained from the
     keyframe hold the heading.  The recorded estimate is the default's (replay is bit-exact), so
     its error is asserted too: if this scene stops showing the drift, the test must move."""
+    recorded, fixed = _recorded_and_replayed(tmp_path, "bench31/15", 25, "Odom/FeatureCheckDrift=0.5")
+    assert recorded.yaw_err_deg_max > 5.0
+    assert fixed.yaw_err_deg_max < 2.0 and fixed.ate_rmse_m < 0.05
+
+
+def _recorded_and_replayed(tmp_path, scene: str, duration: int, override: str):
+    """The trajectory errors of a closed-loop orient session (seed 0) as recorded, with the
+    defaults, and replayed open loop with ``override``."""
     from recorder.cli import main as record
     from replay.cli import main as replay
     from replay.metrics.trajectory import trajectory_error
 
-    log, out = tmp_path / "s.mcap", tmp_path / "d.mcap"
-    assert record(["session", "--scene", "bench31/15", "--variant", "orient", "--duration", "25", "--seed", "0",
+    log, out = tmp_path / "s.mcap", tmp_path / "r.mcap"
+    assert record(["session", "--scene", scene, "--variant", "orient", "--duration", str(duration), "--seed", "0",
                    "-q", "-o", str(log)]) == 0
-    assert replay(["slam", str(log), "--set", "Odom/FeatureCheckDrift=0.5", "-o", str(out), "-q"]) == 0
-    assert trajectory_error(log).yaw_err_deg_max > 5.0
-    fixed = trajectory_error(out)
-    assert fixed.yaw_err_deg_max < 2.0 and fixed.ate_rmse_m < 0.05
+    assert replay(["slam", str(log), "--set", override, "-o", str(out), "-q"]) == 0
+    return trajectory_error(log), trajectory_error(out)
 
 
 @pytest.mark.slow   # a minute: 60 s recorded in closed loop, then replayed; the option is off by default
@@ -538,14 +544,6 @@ def test_a_short_turn_after_a_drive_keeps_its_heading_with_the_check_on_turns(tm
     default) holds the dense turn to within 1° of theirs.  The recorded estimate is the default's
     (replay is bit-exact), so its error is asserted too: if the scene stops showing the fault, the
     test must move."""
-    from recorder.cli import main as record
-    from replay.cli import main as replay
-    from replay.metrics.trajectory import trajectory_error
-
-    log, out = tmp_path / "s.mcap", tmp_path / "t.mcap"
-    assert record(["session", "--scene", "bench31/31", "--variant", "orient", "--duration", "60", "--seed", "0",
-                   "-q", "-o", str(log)]) == 0
-    assert replay(["slam", str(log), "--set", "Odom/FeatureCheckTurn=1", "-o", str(out), "-q"]) == 0
-    assert trajectory_error(log).yaw_err_deg_max > 6.0
-    fixed = trajectory_error(out)
+    recorded, fixed = _recorded_and_replayed(tmp_path, "bench31/31", 60, "Odom/FeatureCheckTurn=1")
+    assert recorded.yaw_err_deg_max > 6.0
     assert fixed.yaw_err_deg_max < 3.5

@@ -144,8 +144,9 @@ class SlamConfig:
                                                key="Odom/FeatureCheckRotation", range=(0.0, 180.0))
     odom_feature_check_turn: float = param(0.0, "Odom/FeatureCheck on a frame whose corners turned at least "
                                            "Odom/FeatureCheckRotation (a turn, not noise): largest difference "
-                                           "(deg) between the dense and the corners' turn (0 = "
-                                           "Odom/FeatureCheckRotation)", key="Odom/FeatureCheckTurn",
+                                           "(deg) between the dense and the corners' turn, at most "
+                                           "Odom/FeatureCheckRotation (0 = Odom/FeatureCheckRotation)",
+                                           key="Odom/FeatureCheckTurn",
                                            range=(0.0, 180.0))
     odom_feature_check_drift: float = param(0.0, "Odom/FeatureCheck over several frames: the corners' "
                                             "frame-to-frame steps are chained from the reference keyframe, and "

@@ -173,6 +173,28 @@ def test_two_goals_that_alternate_are_both_blacklisted_within_the_progress_timeo
     assert ex.blacklist == []
 
 
+def test_a_goal_taken_up_again_from_farther_away_is_kept_while_its_path_shrinks():
+    """bench31/15 (oracle, seed 1): a frontier pursued for a few seconds from 4.5 m, left for a
+    room elsewhere, taken up again from 7.5 m and driven toward was blacklisted for no progress
+    with its path still shrinking (the best length was the one from the start), and the session
+    ended done at 76.5 % with that room unseen."""
+    ex = Explorer(variant_explore("orient"), follower=FollowerConfig(look_around=False))
+    a, other = (-2.8, 3.6), (-3.5, -1.5)
+    pts = [(0.0, 0.0), (1.0, 0.0)]
+    for k in range(4):                           # pursued from the start, 4.5 m, no progress
+        assert ex._set_goal(a, Plan(True, pts, 4.5, 1.0), float(k))
+    for k in range(4, 40):                       # another room explored meanwhile
+        assert ex._set_goal(other, Plan(True, pts, 5.0 - 0.1 * k, 1.0), float(k))
+    for k in range(40, 80):                      # back from 7.5 m, 0.05 m nearer each second
+        assert ex._set_goal(a, Plan(True, pts, 7.5 - 0.05 * (k - 40), 1.0), float(k)), k
+    assert ex.blacklist == []
+    # taken up again and not driven toward, it is still blacklisted in time
+    for k in range(80, 160):
+        if not ex._set_goal(other, Plan(True, pts, 9.0, 1.0), float(k)):
+            break
+    assert ex.blacklist == [other] and k <= 80 + ex.cfg.progress_timeout + 2
+
+
 def test_a_session_cut_by_its_duration_says_so(recorded_log):
     with LogReader(recorded_log) as log:
         result = log.metadata()["result"]

@@ -346,23 +346,38 @@ class Explorer:
         jitter of millimetres is no progress (before, it reset the clock at every step, and
         bench31/22 turned left and right on the spot for 180 s); the clock belongs to the place,
         not to the last choice, so goals that alternate do not reset each other's.  Returns
-        whether ``goal`` is kept."""
+        whether ``goal`` is kept.
+
+        Two clocks run: one against the best length the place was ever pursued at, one against
+        the best since it was last taken up again after a pause; a goal is given up only when
+        neither saw progress for the timeout.  With the first alone, a goal taken up again from
+        farther away than before never made progress: bench31/15 (oracle, seed 1) pursued a
+        frontier for 3 s from the start (4.5 m), took it up again at 44 s from a room elsewhere
+        (7.5 m), drove 2.2 m toward it and had it blacklisted at 68 s with the path still
+        shrinking, and ended done at 76.5 % with the room behind it unseen.  Goals that alternate
+        are pursued without a pause, so both clocks charge them in full."""
         rec = None
         for r in self._progress:
             if math.dist(r[0], goal) < self.cfg.progress_radius:
                 rec = r
                 break
         if rec is None:
-            rec = [goal, t, 0.0, math.inf]   # goal, last pursued, time without progress, best length
+            # goal, last pursued, then (time without progress, best length) for each clock
+            rec = [goal, t, 0.0, math.inf, 0.0, math.inf]
             self._progress.append(rec)
         # the time since it was last pursued counts, up to two evaluation periods: a goal taken
         # up again after a while is not charged for the while, one that alternates with
         # another is charged in full
-        rec[2] += min(t - rec[1], 2.0 / self.cfg.planner_frequency)
+        window = 2.0 / self.cfg.planner_frequency
+        if t - rec[1] > window + _EPS:
+            rec[5] = plan.length          # taken up again: the second clock measures from here
+        charge = min(t - rec[1], window)
         rec[0], rec[1] = goal, t
-        if plan.length < rec[3] - self.cfg.progress_min:
-            rec[2], rec[3] = 0.0, plan.length
-        if rec[2] > self.cfg.progress_timeout:
+        for k in (2, 4):
+            rec[k] += charge
+            if plan.length < rec[k + 1] - self.cfg.progress_min:
+                rec[k], rec[k + 1] = 0.0, plan.length
+        if rec[2] > self.cfg.progress_timeout and rec[4] > self.cfg.progress_timeout:
             self._add_blacklist(goal, "no_progress")
             self._progress.remove(rec)
             self.goal = None

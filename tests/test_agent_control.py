@@ -204,6 +204,36 @@ def test_a_turn_that_lost_tracking_is_taken_the_other_way_round_from_the_same_pl
     assert losses > 5 and heading is None
 
 
+def test_relocalising_in_one_view_and_losing_it_in_the_next_does_not_go_on_forever():
+    # bench31/26, SLAM with RGBD/RelocPhotometric, seed 1, from 73.6 s to the end: relocalised
+    # facing one view, the turn toward the goal lost it on the first tick (3° on, too little
+    # valid depth), the recovery turned back into the first view, relocalised: 831 times.  The
+    # lost heading is where the turn started, so the lost-turn memory does not see it swept.
+    def run(**kw):
+        f = follower(look_around=False, **kw)
+        yaw, start, ok, relapses, last = 0.0, 0.0, True, 0, []
+        path = [(0.0, 0.0), (0.0, -2.0)]                   # the goal lies 90° to the right
+        for k in range(400):
+            t = round(k * DT, 6)
+            a = f.step(t, (0.0, 0.0, start if not ok else yaw), ok, path)
+            last.append(a)
+            if a == Action.FORWARD and f.mode == "follow":
+                return relapses, wrap_angle(yaw), last
+            yaw += TURN * DT * (1 if a == Action.LEFT else -1 if a == Action.RIGHT else 0)
+            was = ok
+            ok = abs(wrap_angle(yaw - math.radians(-3.0))) > math.radians(1.0)   # lost 3° right
+            relapses += was and not ok and k > 0
+        return relapses, None, last
+
+    relapses, heading, acts = run()
+    assert heading is not None and relapses <= 6          # it got past the view, and facing the goal
+    assert abs(wrap_angle(heading + math.pi / 2)) < math.radians(5.0)
+    # what broke the cycle is the paper's recovery carried out in full: 180° left, forward, 180° left
+    assert "L" * 60 + "F" * 5 + "L" * 60 in "".join(a.name[0] for a in acts)
+    relapses, heading, _ = run(relapse_limit=0)            # without the rule
+    assert heading is None and relapses > 100
+
+
 def test_follower_stays_without_a_path_and_at_the_goal():
     f = follower(look_around=False)
     assert f.step(0.0, (0, 0, 0), True, []) == Action.STAY

@@ -91,3 +91,6 @@ class FollowerConfig:
     lost_turn_radius: float = param(0.5, "a turn in place that lost tracking is taken the other way "
                                     "round within this distance (m) of where it was lost; 0: never",
                                     range=(0.0, None))
+    relapse_limit: int = param(5, "tracking lost again within 1 s of coming back this many times in a row: "
+                               "the recovery then runs to its end before the path is followed again "
+                               "(0: never)", range=(0, None))

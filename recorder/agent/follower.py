@@ -13,6 +13,7 @@ from recorder.agent.config import FollowerConfig
 from replay.geometry import wrap_angle
 
 _EPS = 1e-6
+_RELAPSE_S = 1.0   # lost again within this of coming back: a relapse
 
 
 def _to_segment(p, a, b) -> tuple[float, float, float]:
@@ -81,6 +82,12 @@ class PathFollower:
         self._lost_turns: list[tuple[float, float, float]] = []
         self._last_action = Action.STAY
         self._last_ok_yaw = 0.0
+        # relapses: tracking lost again within _RELAPSE_S of coming back (see step)
+        self._back_at: float | None = None    # when tracking last came back (None: lost now)
+        self._lost = False
+        self._relapses = 0
+        self._full_until: float | None = None  # a recovery that runs to its end, until then
+        self._last_t: float | None = None
 
     def refresh(self, t: float) -> None:
         """Start a 360° turn in place at ``t`` (move_base's rotate recovery)."""
@@ -113,13 +120,42 @@ class PathFollower:
             tracking_ok: SLAM tracking state.
             path: world points from the robot to the goal; None or empty → stay.
         """
+        dt, self._last_t = (t - self._last_t if self._last_t is not None else 0.0), t
         if not tracking_ok:
+            turned = self._last_action if self.mode == "follow" else None
             if self.mode == "follow" and self._last_action in (Action.LEFT, Action.RIGHT) and \
                     self.cfg.lost_turn_radius > 0.0:
                 self._lost_turns = (self._lost_turns + [(float(pose[0]), float(pose[1]), self._last_ok_yaw)])[-16:]
+            if not self._lost and self._back_at is not None and t - self._back_at < _RELAPSE_S - _EPS:
+                self._relapses += 1
+            self._lost, self._back_at = True, None
             self._turn_to, self._facing = None, False
+            starting = self.mode != "recovery"
             self._last_action = self._recover(t)
+            if starting and 0 < self.cfg.relapse_limit <= self._relapses:
+                # lost again and again as soon as it relocalises: the view it relocalises in and
+                # the one the next step turns to alternate (bench31/26, SLAM with
+                # RGBD/RelocPhotometric, seed 1: relocalised facing one view, lost 3° to the
+                # right, where too little depth is valid, 831 times from 73.6 s to the end); the
+                # paper's recovery, 180° left, forward, 180° left, is then carried out in full
+                self._full_until = t + sum(d for _, d in self._phases())
+                self._relapses = 0
+                if turned in (Action.LEFT, Action.RIGHT) and self.cfg.lost_turn_radius > 0.0:
+                    # the view it loses is one tick into the turn, not the heading the turn
+                    # started from (which the lost-turn memory never counts as swept): after
+                    # the recovery, that turn is taken the other way round
+                    h = self._last_ok_yaw + (1.0 if turned == Action.LEFT else -1.0) * self.turn_rate * dt
+                    self._lost_turns = (self._lost_turns + [(float(pose[0]), float(pose[1]), h)])[-16:]
             return self._last_action
+        if self._lost:
+            self._lost, self._back_at = False, t
+        elif self._back_at is not None and t - self._back_at >= _RELAPSE_S - _EPS:
+            self._relapses = 0
+        if self.mode == "recovery" and self._full_until is not None:
+            if t < self._full_until - _EPS:
+                self._last_action = self._recover(t)
+                return self._last_action
+            self._full_until = None
         self._last_ok_yaw = float(pose[2])
         self._last_action = self._tracked(t, pose, path)
         return self._last_action

@@ -204,7 +204,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         res = run_sweep(jobs, out, workers=args.jobs, backend=args.backend, address=args.address,
-                        retries=args.retries, progress=not args.quiet, suite=args.suite)
+                        retries=args.retries, progress=not args.quiet, suite=args.suite,
+                        allow_mixed=args.allow_mixed)
     finally:
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
@@ -287,6 +288,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--address", default=None, help="Ray cluster address (ray backend)")
     sw.add_argument("--retries", type=int, default=2, help="retries of a crashed session")
     sw.add_argument("-o", "--output", required=True, help="sweep folder (logs and manifest.json)")
+    sw.add_argument("--allow-mixed", action="store_true",
+                    help="resume even where complete logs were recorded with another configuration")
     sw.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     sw.add_argument("--json", action="store_true", help="also print every job's result as one JSON object (last line)")
     sw.set_defaults(func=_cmd_sweep)

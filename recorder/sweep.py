@@ -146,6 +146,59 @@ def is_complete(path: Path) -> bool:
         return False
 
 
+def job_config(job: Job) -> dict:
+    """The configuration a job's session records, flattened (``section.key`` → value), less the
+    keys that are not the experiment (variant, mode, ...: :data:`replay.recorded.NOT_EXPERIMENT`)."""
+    from recorder.config import config_to_toml, make_config
+    from replay.recorded import NOT_EXPERIMENT, flat_config
+    cfg = make_config(job.variant, [*job.overrides, f"recorder.duration={job.duration!r}",
+                                    f"recorder.mode={job.mode}"])
+    flat = flat_config(config_to_toml(cfg))
+    return {k: v for k, v in flat.items() if k not in NOT_EXPERIMENT}
+
+
+def check_resumable(jobs: list[Job], out_dir: Path) -> None:
+    """Refuse to resume a sweep whose complete logs were recorded with another configuration
+    than this code records for their jobs (a key added, removed or given another default since):
+    ``vslam-replay eval`` reports such logs as another experiment, named by those keys, so a
+    sweep that went on would end as two half experiments.
+
+    Raises:
+        SweepError: naming how many logs differ, in which keys, and one of them.
+    """
+    from replay.log import LogReader
+    from replay.recorded import NOT_EXPERIMENT, flat_config
+    expected: dict[tuple, dict] = {}
+    differ: list[str] = []
+    keys: set[str] = set()
+    for job in jobs:
+        path = out_dir / job.name
+        if not is_complete(path):
+            continue
+        with LogReader(path, warn=False) as log:
+            text = log.metadata().get("config", {}).get("toml")
+        rec = {k: v for k, v in flat_config(text).items() if k not in NOT_EXPERIMENT}
+        key = (job.variant, job.mode, job.duration, job.overrides)
+        if key not in expected:
+            expected[key] = job_config(job)
+        want = expected[key]
+        diff = {k for k in set(rec) | set(want) if rec.get(k, _MISSING) != want.get(k, _MISSING)}
+        if diff:
+            differ.append(job.name)
+            keys |= diff
+    if differ:
+        shown = sorted(keys)
+        raise SweepError(
+            f"{out_dir}: {len(differ)} of its complete logs (e.g. {differ[0]}) were recorded with another "
+            f"configuration than this code records for their jobs ({', '.join(shown[:6])}"
+            f"{f' and {len(shown) - 6} more' if len(shown) > 6 else ''} {'differs' if len(shown) == 1 else 'differ'}); "
+            "eval would report them "
+            "as another experiment. Record into another folder, or pass --allow-mixed to resume anyway")
+
+
+_MISSING = object()
+
+
 class Stop:
     """Ctrl-C on a local sweep: no job starts after it, and the sessions running get SIGINT
     (each finishes its file at the tick it is in) and are not retried."""
@@ -239,14 +292,18 @@ def run_job(job: Job, out_dir: str, retries: int = 2, timeout_s: float | None = 
 def run_sweep(jobs: list[Job], out_dir: str | Path, *, workers: int = 1, backend: str = "local",
               address: str | None = None, retries: int = 2, timeout_s: float | None = None,
               progress: bool = True, on_result: Callable[[JobResult], None] | None = None,
-              suite: str | None = None) -> SweepResult:
+              suite: str | None = None, allow_mixed: bool = False) -> SweepResult:
     """Run every job of a sweep; return how each ended.
 
     Raises:
-        SweepError: an unknown backend, or Ray asked for but not installed.
+        SweepError: an unknown backend, Ray asked for but not installed, or (unless
+            ``allow_mixed``) complete logs of another configuration in the folder
+            (:func:`check_resumable`).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    if not allow_mixed:
+        check_resumable(jobs, out)
     write_manifest(out, jobs, suite)
     from tqdm import tqdm
     bar = tqdm(total=len(jobs), unit="job", desc="sweep", disable=None if progress else True)

@@ -112,3 +112,23 @@ class RecordedConfig:
                 return False
             node = node[part]
         return True
+
+
+def flat_config(text: str | None) -> dict:
+    """A recorded configuration TOML as ``{"section.key": value}`` ({} where there is none)."""
+    if not text:
+        return {}
+    try:
+        tree = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return {}
+    flat: dict = {}
+
+    def walk(d: dict, prefix: str) -> None:
+        for k, v in d.items():
+            if isinstance(v, dict):
+                walk(v, f"{prefix}{k}.")
+            else:
+                flat[prefix + k] = v
+    walk(tree, "")
+    return flat

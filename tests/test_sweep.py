@@ -81,6 +81,27 @@ def test_the_ray_backend_runs_the_same_jobs(tmp_path):
         assert (tmp_path / j.name).read_bytes() == (local / j.name).read_bytes()
 
 
+def test_a_sweep_does_not_resume_over_logs_of_another_configuration(tmp_path):
+    # a log under a job's name, recorded with another configuration (as by the code before a key
+    # was added): eval would report it as another experiment, so the sweep says so up front
+    from recorder.sweep import SweepError
+    other = make_jobs(SCENES[:1], ["orient"], 1, duration=2, overrides=["planner.clearance=0.08"])
+    assert run_sweep(other, tmp_path / "other", progress=False).count("done") == 1
+    jobs = make_jobs(SCENES[:1], ["orient"], 1, duration=2)
+    (tmp_path / "sweep").mkdir()
+    (tmp_path / "other" / other[0].name).rename(tmp_path / "sweep" / jobs[0].name)
+    log = tmp_path / "sweep" / jobs[0].name
+    before = log.read_bytes()
+    with pytest.raises(SweepError, match=r"1 of its complete logs .* \(planner.clearance differs\)"):
+        run_sweep(jobs, tmp_path / "sweep", progress=False)
+    assert log.read_bytes() == before and not (tmp_path / "sweep" / "manifest.json").exists()
+    res = run_sweep(jobs, tmp_path / "sweep", progress=False, allow_mixed=True)
+    assert [r.status for r in res.results] == ["skipped"] and log.read_bytes() == before
+    # logs of this very configuration resume as before
+    assert [r.status for r in run_sweep(other, tmp_path / "other2", progress=False).results] == ["done"]
+    assert [r.status for r in run_sweep(other, tmp_path / "other2", progress=False).results] == ["skipped"]
+
+
 def test_an_output_folder_of_an_incompatible_sweep_is_refused(tmp_path):
     from recorder.sweep import SweepError, write_manifest
     jobs = make_jobs(SCENES, ["orient"], 1, duration=2)

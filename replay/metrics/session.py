@@ -12,6 +12,7 @@ import numpy as np
 from replay.grid import OccupancyGrid
 from replay.log import LogReader
 from replay.log.schema import ResultRecord, SessionRecord
+from replay.recorded import flat_config
 from replay.metrics.coverage import CHECKPOINTS_S, FINISHED_AT, coverage_abs, size_class
 from replay.log.topics import (CMD_VEL_TOPIC, GT_MAP_TOPIC, GT_POSE_TOPIC, MODE_TOPIC, SLAM_MAP_TOPIC,
                                SLAM_ODOM_TOPIC, SLAM_STATUS_TOPIC, TF_STATIC_TOPIC)
@@ -168,7 +169,7 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
         m.interrupted = result.interrupted
         m.done = result.done
         m.ended_s = result.duration_s if result.duration_s == result.duration_s else log.duration_s
-        m.config = _flat_config(meta.get("config", {}).get("toml"))
+        m.config = flat_config(meta.get("config", {}).get("toml"))
         from replay.log.metadata import REVISION
         m.revision = meta.get("versions", {}).get(REVISION)
         m.source_revision = meta.get("source_versions", {}).get(REVISION)
@@ -224,25 +225,6 @@ def evaluate_log(path: str | Path, *, keep_maps: bool = True) -> SessionMetrics:
         return m
 
 
-def _flat_config(text: str | None) -> dict:
-    """A recorded configuration TOML as ``{"section.key": value}`` ({} where there is none)."""
-    import tomllib
-    if not text:
-        return {}
-    try:
-        tree = tomllib.loads(text)
-    except tomllib.TOMLDecodeError:
-        return {}
-    flat: dict = {}
-
-    def walk(d: dict, prefix: str) -> None:
-        for k, v in d.items():
-            if isinstance(v, dict):
-                walk(v, f"{prefix}{k}.")
-            else:
-                flat[prefix + k] = v
-    walk(tree, "")
-    return flat
 
 
 def _check_done(m: SessionMetrics, meta: dict, grid: OccupancyGrid, robot: tuple[float, float]) -> None:

@@ -206,8 +206,8 @@ def test_a_turn_that_lost_tracking_is_taken_the_other_way_round_from_the_same_pl
 
 def test_relocalising_in_one_view_and_losing_it_in_the_next_does_not_go_on_forever():
     # bench31/26, SLAM with RGBD/RelocPhotometric, seed 1, from 73.6 s to the end: relocalised
-    # facing one view, the turn toward the goal lost it on the first tick (3° on, too little
-    # valid depth), the recovery turned back into the first view, relocalised: 831 times.  The
+    # facing one view, the turn toward the goal lost it on the first tick (3° on, where no
+    # registration succeeds), the recovery turned back into the first view, relocalised: 831 times.  The
     # lost heading is where the turn started, so the lost-turn memory does not see it swept.
     def run(**kw):
         f = follower(look_around=False, **kw)

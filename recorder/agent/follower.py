@@ -136,7 +136,7 @@ class PathFollower:
                 # lost again and again as soon as it relocalises: the view it relocalises in and
                 # the one the next step turns to alternate (bench31/26, SLAM with
                 # RGBD/RelocPhotometric, seed 1: relocalised facing one view, lost 3° to the
-                # right, where too little depth is valid, 831 times from 73.6 s to the end); the
+                # right, where no registration succeeds, 831 times from 73.6 s to the end); the
                 # paper's recovery, 180° left, forward, 180° left, is then carried out in full
                 self._full_until = t + sum(d for _, d in self._phases())
                 self._relapses = 0

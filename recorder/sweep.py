@@ -146,15 +146,38 @@ def is_complete(path: Path) -> bool:
         return False
 
 
-def job_config(job: Job) -> dict:
-    """The configuration a job's session records, flattened (``section.key`` → value), less the
-    keys that are not the experiment (variant, mode, ...: :data:`replay.recorded.NOT_EXPERIMENT`)."""
-    from recorder.config import config_to_toml, make_config
+def _experiment(toml_text: str | None) -> dict:
+    """A recorded configuration flattened (``section.key`` → value), less the keys that are not the
+    experiment (variant, mode, ...: :data:`replay.recorded.NOT_EXPERIMENT`), as ``eval`` compares it."""
     from replay.recorded import NOT_EXPERIMENT, flat_config
+    return {k: v for k, v in flat_config(toml_text).items() if k not in NOT_EXPERIMENT}
+
+
+def job_config(job: Job) -> dict:
+    """The configuration a job's session records, as :func:`_experiment` gives it."""
+    from recorder.config import config_to_toml, make_config
     cfg = make_config(job.variant, [*job.overrides, f"recorder.duration={job.duration!r}",
                                     f"recorder.mode={job.mode}"])
-    flat = flat_config(config_to_toml(cfg))
-    return {k: v for k, v in flat.items() if k not in NOT_EXPERIMENT}
+    return _experiment(config_to_toml(cfg))
+
+
+def _recorded_config(path: Path) -> str | None:
+    """The config record of a complete log (``""`` where it has none); None where there is no
+    complete log (opened once: :func:`is_complete`'s test and the metadata read together)."""
+    if not path.is_file():
+        return None
+    import warnings
+
+    from replay.log import LogReader
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with LogReader(path, warn=False) as log:
+                if not log.complete:
+                    return None
+                return log.metadata().get("config", {}).get("toml") or ""
+    except VslamError:
+        return None
 
 
 def check_resumable(jobs: list[Job], out_dir: Path) -> None:
@@ -166,34 +189,31 @@ def check_resumable(jobs: list[Job], out_dir: Path) -> None:
     Raises:
         SweepError: naming how many logs differ, in which keys, and one of them.
     """
-    from replay.log import LogReader
-    from replay.recorded import NOT_EXPERIMENT, flat_config
     expected: dict[tuple, dict] = {}
     differ: list[str] = []
     keys: set[str] = set()
     for job in jobs:
-        path = out_dir / job.name
-        if not is_complete(path):
+        text = _recorded_config(out_dir / job.name)
+        if text is None:
             continue
-        with LogReader(path, warn=False) as log:
-            text = log.metadata().get("config", {}).get("toml")
-        rec = {k: v for k, v in flat_config(text).items() if k not in NOT_EXPERIMENT}
+        rec = _experiment(text)
         key = (job.variant, job.mode, job.duration, job.overrides)
         if key not in expected:
             expected[key] = job_config(job)
         want = expected[key]
-        diff = {k for k in set(rec) | set(want) if rec.get(k, _MISSING) != want.get(k, _MISSING)}
+        diff = {k for k in rec.keys() | want.keys() if rec.get(k, _MISSING) != want.get(k, _MISSING)}
         if diff:
             differ.append(job.name)
             keys |= diff
     if differ:
         shown = sorted(keys)
+        more = f" and {len(shown) - 6} more" if len(shown) > 6 else ""
+        verb = "differs" if len(shown) == 1 else "differ"
         raise SweepError(
             f"{out_dir}: {len(differ)} of its complete logs (e.g. {differ[0]}) were recorded with another "
-            f"configuration than this code records for their jobs ({', '.join(shown[:6])}"
-            f"{f' and {len(shown) - 6} more' if len(shown) > 6 else ''} {'differs' if len(shown) == 1 else 'differ'}); "
-            "eval would report them "
-            "as another experiment. Record into another folder, or pass --allow-mixed to resume anyway")
+            f"configuration than this code records for their jobs ({', '.join(shown[:6])}{more} {verb}); "
+            "eval would report them as another experiment. Record into another folder, or pass "
+            "--allow-mixed to resume anyway")
 
 
 _MISSING = object()

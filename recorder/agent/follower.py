@@ -123,8 +123,7 @@ class PathFollower:
         dt, self._last_t = (t - self._last_t if self._last_t is not None else 0.0), t
         if not tracking_ok:
             turned = self._last_action if self.mode == "follow" else None
-            if self.mode == "follow" and self._last_action in (Action.LEFT, Action.RIGHT) and \
-                    self.cfg.lost_turn_radius > 0.0:
+            if turned in (Action.LEFT, Action.RIGHT) and self.cfg.lost_turn_radius > 0.0:
                 self._lost_turns = (self._lost_turns + [(float(pose[0]), float(pose[1]), self._last_ok_yaw)])[-16:]
             if not self._lost and self._back_at is not None and t - self._back_at < _RELAPSE_S - _EPS:
                 self._relapses += 1

@@ -193,15 +193,7 @@ def check_resumable(jobs: list[Job], out_dir: Path) -> None:
     differ: list[str] = []
     keys: set[str] = set()
     for job in jobs:
-        text = _recorded_config(out_dir / job.name)
-        if text is None:
-            continue
-        rec = _experiment(text)
-        key = (job.variant, job.mode, job.duration, job.overrides)
-        if key not in expected:
-            expected[key] = job_config(job)
-        want = expected[key]
-        diff = {k for k in rec.keys() | want.keys() if rec.get(k, _MISSING) != want.get(k, _MISSING)}
+        diff = config_differs(out_dir / job.name, job, expected)
         if diff:
             differ.append(job.name)
             keys |= diff
@@ -217,6 +209,27 @@ def check_resumable(jobs: list[Job], out_dir: Path) -> None:
 
 
 _MISSING = object()
+
+
+def config_differs(path: Path, job: Job, cache: dict | None = None) -> set[str] | None:
+    """The configuration keys in which the complete log at ``path`` differs from what this code
+    records for ``job`` (empty: the same experiment); None where there is no complete log.
+
+    Args:
+        path: the log.
+        job: the job it should be the session of.
+        cache: expected configurations by (variant, mode, duration, overrides), filled as needed.
+    """
+    text = _recorded_config(path)
+    if text is None:
+        return None
+    rec = _experiment(text)
+    key = (job.variant, job.mode, job.duration, job.overrides)
+    cache = {} if cache is None else cache
+    if key not in cache:
+        cache[key] = job_config(job)
+    want = cache[key]
+    return {k for k in rec.keys() | want.keys() if rec.get(k, _MISSING) != want.get(k, _MISSING)}
 
 
 class Stop:

@@ -92,3 +92,36 @@ def test_a_planning_map_forgets_one_field_when_asked():
     pm.forget_field(root, 0.98)
     g = pm.field(root, 0.98)
     assert g is not f and g == f
+
+
+def test_the_large_flat_benchmark_records_again_a_cached_log_of_another_configuration(tmp_path, monkeypatch,
+                                                                                      capsys):
+    # a cached log recorded before a default changed is another experiment: its trajectory and its
+    # true-pose map (the IoU's reference) are not what the benchmark's fixed recording gives now
+    import shutil
+
+    import bench_slam_large as bsl
+    from recorder.sweep import make_jobs, run_sweep
+    monkeypatch.setattr(bsl, "RECORDING_DURATION", 2.0)
+    scene = "bench31/19"
+    calls: list[list[str]] = []
+
+    def record(argv, **kw):
+        calls.append(list(argv))
+        return subprocess.CompletedProcess(argv, 0, "", "")
+    monkeypatch.setattr(bsl.subprocess, "run", record)
+    for name, extra in (("same", []), ("other", ["planner.clearance=0.08"])):
+        jobs = make_jobs([scene], ["orient"], 1, duration=2.0, overrides=[*bsl.RECORDING_OVERRIDES, *extra])
+        assert run_sweep(jobs, tmp_path / name, progress=False).count("done") == 1
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    cached = cache / f"bench31-19_{bsl.RECORDING_NAME}.mcap"
+    shutil.copy(tmp_path / "same" / jobs[0].name, cached)
+    assert bsl.cached_log(cache, scene) == cached and calls == []
+    shutil.copy(tmp_path / "other" / jobs[0].name, cached)
+    assert bsl.cached_log(cache, scene) == cached
+    assert len(calls) == 1 and "--force" in calls[0] and str(cached) in calls[0]
+    assert "another configuration (planner.clearance)" in capsys.readouterr().err
+    cached.unlink()   # a missing log is recorded, as before
+    bsl.cached_log(cache, scene)
+    assert len(calls) == 2

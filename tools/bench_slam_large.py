@@ -1,8 +1,8 @@
 """Benchmark SLAM where it breaks: closed-loop sessions in the 13 large bench31 flats, replayed.
 
 Logs: one 240 s ``orient`` session per large flat (bench31 members over 60 m²), recorded once
-with a fixed configuration, :data:`RECORDING`, and cached in ``datasets/slam_large/`` (ignored
-by git; a missing or torn log is recorded again).  They are recorded with oracle localisation:
+with a fixed configuration, :func:`recording_args`, and cached in ``datasets/slam_large/`` (ignored
+by git; a missing or torn log, or one recorded with another configuration, is recorded again).  They are recorded with oracle localisation:
 the robot drives on its true pose, so the trajectory explores the whole flat and does not
 depend on the SLAM under test (which only the replay runs), and the map those poses build from
 the logged depth is the area the trajectory saw.
@@ -37,7 +37,14 @@ CACHE = ROOT / "datasets" / "slam_large"
 SUITE = "bench31"
 # the fixed recording; its name is part of every cached log's name
 RECORDING_NAME = "orient-oracle-240s-s0"
-RECORDING = ["--variant", "orient", "--duration", "240", "--seed", "0", "--set", "recorder.localisation=oracle"]
+RECORDING_DURATION = 240.0
+RECORDING_OVERRIDES = ("recorder.localisation=oracle",)
+
+
+def recording_args() -> list[str]:
+    """The session command's arguments of the fixed recording."""
+    return ["--variant", "orient", "--duration", f"{RECORDING_DURATION:g}", "--seed", "0",
+            *(a for o in RECORDING_OVERRIDES for a in ("--set", o))]
 
 
 def large_scenes(wanted: str | None) -> list[str]:
@@ -52,13 +59,20 @@ def large_scenes(wanted: str | None) -> list[str]:
 
 
 def cached_log(cache: Path, scene: str) -> Path:
-    """The recorded session of ``scene``, recorded now if the cache lacks it (or holds a torn one)."""
-    from recorder.sweep import is_complete
+    """The recorded session of ``scene``, recorded now if the cache lacks it, holds a torn one, or
+    holds one recorded with another configuration than this code records (a default changed
+    since: its trajectory and its true-pose map, the IoU's reference, are another experiment's)."""
+    from recorder.sweep import Job, config_differs
     path = cache / f"{scene.replace('/', '-')}_{RECORDING_NAME}.mcap"
-    if not is_complete(path):
+    stale = config_differs(path, Job(scene, "orient", "rgbd", 0, 0, RECORDING_DURATION,
+                                          RECORDING_OVERRIDES))
+    if stale:
+        print(f"{path.name} was recorded with another configuration ({', '.join(sorted(stale)[:4])}"
+              f"{' ...' if len(stale) > 4 else ''}): recording it again", file=sys.stderr, flush=True)
+    if stale is None or stale:
         cache.mkdir(parents=True, exist_ok=True)
         print(f"recording {scene} ({RECORDING_NAME}) into {path} ...", file=sys.stderr, flush=True)
-        r = subprocess.run(python_module("recorder.cli", "session", "--scene", scene, *RECORDING,
+        r = subprocess.run(python_module("recorder.cli", "session", "--scene", scene, *recording_args(),
                                          "-o", str(path), "--force", "-q"), capture_output=True, text=True)
         if r.returncode != 0:
             raise SystemExit(f"bench_slam_large: recording {scene} failed: {r.stderr.strip().splitlines()[-1:]}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -33,7 +34,8 @@ def test_fidelity_check_names_the_first_divergence(recorded_log, tmp_path):
         meta = src.metadata()
         for name, rec in meta.items():
             if name == "config":
-                rec = {"toml": rec["toml"].replace('"Grid/RangeMax" = 4.0', '"Grid/RangeMax" = 2.5')}
+                rec = {"toml": re.sub(r'"Grid/RangeMax" = [0-9.]+', '"Grid/RangeMax" = 2.5', rec["toml"], count=1)}
+                assert rec["toml"] != meta["config"]["toml"]
             if name != "rosbag2":
                 dst.add_metadata(name, rec)
         for m in src.messages(decode="raw"):

@@ -521,14 +521,15 @@ def test_a_straight_drive_along_a_patterned_wall_keeps_its_heading_with_the_chec
 
 def _recorded_and_replayed(tmp_path, scene: str, duration: int, override: str):
     """The trajectory errors of a closed-loop orient session (seed 0) as recorded, with the
-    defaults, and replayed open loop with ``override``."""
+    defaults of the session traced (Grid/RangeMax 4 m; the grid sees 5 m since, so the agent
+    drives another route), and replayed open loop with ``override``."""
     from recorder.cli import main as record
     from replay.cli import main as replay
     from replay.metrics.trajectory import trajectory_error
 
     log, out = tmp_path / "s.mcap", tmp_path / "r.mcap"
     assert record(["session", "--scene", scene, "--variant", "orient", "--duration", str(duration), "--seed", "0",
-                   "-q", "-o", str(log)]) == 0
+                   "--set", "slam.Grid/RangeMax=4.0", "-q", "-o", str(log)]) == 0
     assert replay(["slam", str(log), "--set", override, "-o", str(out), "-q"]) == 0
     return trajectory_error(log), trajectory_error(out)
 

@@ -2,10 +2,11 @@
 
 Logs: one 240 s ``orient`` session per large flat (bench31 members over 60 m²), recorded once
 with a fixed configuration, :func:`recording_args`, and cached in ``datasets/slam_large/`` (ignored
-by git; a missing or torn log, or one recorded with another configuration, is recorded again).  They are recorded with oracle localisation:
-the robot drives on its true pose, so the trajectory explores the whole flat and does not
-depend on the SLAM under test (which only the replay runs), and the map those poses build from
-the logged depth is the area the trajectory saw.
+by git; a missing or torn log, or one recorded with another configuration, is recorded again).
+They are recorded with oracle localisation: the robot drives on its true pose, so the
+trajectory explores the whole flat and does not depend on the SLAM under test (which only the
+replay runs), and the map those poses build from the logged depth is the area the trajectory
+saw.
 
 Each log is replayed open loop with ``vslam-replay slam --localisation slam``: the images the
 recorded run saw, every estimate new.  Per flat it prints ATE RMSE (aligned by the known start

@@ -245,8 +245,9 @@ class SlamConfig:
     # -- occupancy grid --------------------------------------------------------------------------
     grid_cell_size: float = param(0.05, "occupancy grid cell size (m)", key="Grid/CellSize",
                                   range=(0.01, 1.0))
-    grid_range_max: float = param(4.0, "max depth used for the grid (m)", key="Grid/RangeMax",
-                                  range=(0.1, 50.0))
+    grid_range_max: float = param(5.0, "max depth used for the grid (m; RTAB-Map's default: 4 m "
+                                  "left the largest flats less explored, docs/agent.md)",
+                                  key="Grid/RangeMax", range=(0.1, 50.0))
     grid_range_min: float = param(0.1, "min depth used for the grid (m)", key="Grid/RangeMin",
                                   range=(0.0, 10.0))
     grid_max_obstacle_height: float = param(1.4, "points above this height (m) are not obstacles",
@@ -287,6 +288,9 @@ MONO_DEFAULTS = {
     "Grid/OccupiedRatio": 1.0,
     "Grid/DepthEdgeStep": 0.1,
     "Odom/FeatureCheck": False,
+    # predicted depth's floor and obstacle rates were measured within 4 m (tools/mono_floor.py,
+    # docs/depth.md); the RGB-D default went to 5 m after (docs/agent.md)
+    "Grid/RangeMax": 4.0,
 }
 
 

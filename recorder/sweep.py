@@ -130,10 +130,11 @@ def write_manifest(out_dir: Path, jobs: list[Job], suite: str | None = None) -> 
     return all_jobs
 
 
-def is_complete(path: Path) -> bool:
-    """Whether a log exists and has its summary (a finished recording)."""
+def _read_complete(path: Path, read):
+    """``read(log)`` of the log at ``path`` if it exists and has its summary (a finished
+    recording); None otherwise (missing, torn or unreadable), the log opened once."""
     if not path.is_file():
-        return False
+        return None
     import warnings
 
     from replay.log import LogReader
@@ -141,9 +142,14 @@ def is_complete(path: Path) -> bool:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             with LogReader(path, warn=False) as log:
-                return log.complete
+                return read(log) if log.complete else None
     except VslamError:
-        return False
+        return None
+
+
+def is_complete(path: Path) -> bool:
+    """Whether a log exists and has its summary (a finished recording)."""
+    return _read_complete(path, lambda log: True) is not None
 
 
 def _experiment(toml_text: str | None) -> dict:
@@ -164,20 +170,7 @@ def job_config(job: Job) -> dict:
 def _recorded_config(path: Path) -> str | None:
     """The config record of a complete log (``""`` where it has none); None where there is no
     complete log (opened once: :func:`is_complete`'s test and the metadata read together)."""
-    if not path.is_file():
-        return None
-    import warnings
-
-    from replay.log import LogReader
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            with LogReader(path, warn=False) as log:
-                if not log.complete:
-                    return None
-                return log.metadata().get("config", {}).get("toml") or ""
-    except VslamError:
-        return None
+    return _read_complete(path, lambda log: log.metadata().get("config", {}).get("toml") or "")
 
 
 def check_resumable(jobs: list[Job], out_dir: Path) -> None:

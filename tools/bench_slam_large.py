@@ -42,10 +42,17 @@ RECORDING_DURATION = 240.0
 RECORDING_OVERRIDES = ("recorder.localisation=oracle",)
 
 
-def recording_args() -> list[str]:
-    """The session command's arguments of the fixed recording."""
-    return ["--variant", "orient", "--duration", f"{RECORDING_DURATION:g}", "--seed", "0",
-            *(a for o in RECORDING_OVERRIDES for a in ("--set", o))]
+def recording_job(scene: str):
+    """The fixed recording of ``scene`` as a sweep job (what its log's configuration is checked against)."""
+    from recorder.sweep import Job
+    return Job(scene, "orient", "rgbd", 0, 0, RECORDING_DURATION, RECORDING_OVERRIDES)
+
+
+def recording_args(scene: str) -> list[str]:
+    """The session command's arguments of the fixed recording of ``scene``."""
+    job = recording_job(scene)
+    return ["--scene", scene, "--variant", job.variant, "--mode", job.mode, "--duration", f"{job.duration:g}",
+            "--seed", str(job.seed), *(a for o in job.overrides for a in ("--set", o))]
 
 
 def large_scenes(wanted: str | None) -> list[str]:
@@ -63,17 +70,16 @@ def cached_log(cache: Path, scene: str) -> Path:
     """The recorded session of ``scene``, recorded now if the cache lacks it, holds a torn one, or
     holds one recorded with another configuration than this code records (a default changed
     since: its trajectory and its true-pose map, the IoU's reference, are another experiment's)."""
-    from recorder.sweep import Job, config_differs
+    from recorder.sweep import config_differs
     path = cache / f"{scene.replace('/', '-')}_{RECORDING_NAME}.mcap"
-    stale = config_differs(path, Job(scene, "orient", "rgbd", 0, 0, RECORDING_DURATION,
-                                          RECORDING_OVERRIDES))
+    stale = config_differs(path, recording_job(scene))
     if stale:
         print(f"{path.name} was recorded with another configuration ({', '.join(sorted(stale)[:4])}"
               f"{' ...' if len(stale) > 4 else ''}): recording it again", file=sys.stderr, flush=True)
     if stale is None or stale:
         cache.mkdir(parents=True, exist_ok=True)
         print(f"recording {scene} ({RECORDING_NAME}) into {path} ...", file=sys.stderr, flush=True)
-        r = subprocess.run(python_module("recorder.cli", "session", "--scene", scene, *recording_args(),
+        r = subprocess.run(python_module("recorder.cli", "session", *recording_args(scene),
                                          "-o", str(path), "--force", "-q"), capture_output=True, text=True)
         if r.returncode != 0:
             raise SystemExit(f"bench_slam_large: recording {scene} failed: {r.stderr.strip().splitlines()[-1:]}")

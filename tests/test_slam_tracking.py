@@ -548,3 +548,47 @@ def test_a_short_turn_after_a_drive_keeps_its_heading_with_the_check_on_turns(tm
     recorded, fixed = _recorded_and_replayed(tmp_path, "bench31/31", 60, "Odom/FeatureCheckTurn=1")
     assert recorded.yaw_err_deg_max > 6.0
     assert fixed.yaw_err_deg_max < 3.5
+
+
+@pytest.mark.parametrize("overrides,holds", [([], False), (["Odom/DegenerateStepCheck=0.1"], True)])
+def test_a_drive_down_a_corridor_whose_view_repeats_is_not_stopped_short(overrides, holds):
+    """bench31/25, 166.4 s into an oracle recording replayed with SLAM (tools/bench_slam_large.py):
+    0.9 m straight down a corridor with plain walls toward a wall 8.4 m ahead.  Against its
+    keyframe the view fits itself 0.5 m further on as well as where it is, and the estimate
+    stops after 0.17 m.  With Odom/DegenerateStepCheck the estimate follows the chain of
+    frame-to-frame steps once the far wall is within Odom/DepthMax, 0.4 m into the drive (before
+    that nothing in view measures motion along the corridor: the chain then follows the
+    estimate; at the check's 0.1 m the estimate ends 0.5 m ahead, 0.1 m short of the chain)."""
+    from recorder.sim.suites import load_scene
+
+    with World(load_scene("bench31/25"), CAMERA) as w:
+        assert w.set_pose(8.4314, 4.8391, math.radians(176.89))
+        slam = Slam(apply_overrides(SlamConfig(), overrides), SLAM_CAMERA)
+        start, outs = _run(w, slam, [Action.FORWARD] * 36 + [None])
+        truth = matrix_to_se2(np.linalg.inv(se2_to_matrix(*start)) @ se2_to_matrix(*w.pose))[0]
+    assert truth == pytest.approx(0.9, abs=0.01)
+    assert all(o.tracking != Tracking.LOST for o in outs)
+    ahead = outs[-1].pose2d[0]
+    if holds:
+        assert ahead > 0.45
+    else:
+        assert ahead < 0.3
+
+
+def test_a_wall_at_the_end_of_a_corridor_constrains_motion_along_it_only_within_range():
+    """The planar constraint along a direction (replay.slam.odometry.constraint_along): in a
+    corridor the side walls constrain sideways motion, and motion along the corridor only
+    the far wall does, where it is within the depth range."""
+    from recorder.sim.suites import load_scene
+    from replay.geometry import base_to_camera_optical
+    from replay.slam.odometry import constraint_along, weakest_direction
+
+    with World(load_scene("bench31/25"), CAMERA) as w:
+        assert w.set_pose(7.53, 4.888, math.radians(176.89))   # the far wall 7.5 m ahead
+        _, depth = w.render()
+    T_bc = base_to_camera_optical(w.mount_height)
+    lam, u = weakest_direction(depth, SLAM_CAMERA, T_bc, 8.0)
+    assert abs(u[0]) > 0.95                                   # the weak direction is along the corridor
+    assert constraint_along(depth, SLAM_CAMERA, T_bc, 8.0, (0.0, 1.0)) > 0.3
+    assert constraint_along(depth, SLAM_CAMERA, T_bc, 8.0, (1.0, 0.0)) > 0.02
+    assert constraint_along(depth, SLAM_CAMERA, T_bc, 7.0, (1.0, 0.0)) < 0.01

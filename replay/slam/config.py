@@ -90,6 +90,19 @@ class SlamConfig:
     odom_degenerate_motion_prior: bool = param(True, "on a keyframe below Odom/MinPlanarConstraint, the "
                                                "direction its surfaces leave unconstrained (along a plain "
                                                "wall ahead) keeps the motion guess", key="Odom/DegenerateMotionPrior")
+    odom_degenerate_step_check: float = param(0.0, "on such a keyframe the frame is also registered "
+                                              "against the previous frame (point-to-plane, from the last "
+                                              "step) where its own surfaces constrain the unconstrained "
+                                              "direction (Odom/DegenerateStepConstraint); where the "
+                                              "estimate along that direction is farther than this (m) "
+                                              "from the chain of those steps since the keyframe, it "
+                                              "takes the chain's (0: off)",
+                                              key="Odom/DegenerateStepCheck", range=(0.0, None))
+    odom_degenerate_step_constraint: float = param(0.02, "Odom/DegenerateStepCheck: how well (0-1, as "
+                                                   "Odom/MinPlanarConstraint) the frame's surfaces must "
+                                                   "constrain the keyframe's unconstrained direction (a wall "
+                                                   "in range at the end of a corridor)",
+                                                   key="Odom/DegenerateStepConstraint", range=(0.0, 1.0))
     odom_guess_fitness_drop: float = param(0.1, "a frame whose fitness falls this far below the previous "
                                            "frame's is registered again from standing still (the motion "
                                            "changed); the better fit wins (1 = never)",

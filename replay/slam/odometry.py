@@ -169,19 +169,10 @@ def _rays(camera: PinholeCamera, shape: tuple[int, int], step: int) -> tuple[np.
     return _RAYS[key]
 
 
-def weakest_direction(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray, depth_max: float,
-                      step: int = 2) -> tuple[float, tuple[float, float]]:
-    """How well point-to-plane odometry is constrained in the floor plane by this depth image.
-
-    The smallest eigenvalue of the mean of ``n_xy n_xyᵀ`` over the surface normals of
-    the image (floor included, with a zero horizontal part).  Near 0 when every
-    surface is parallel to one vertical plane (a wall ahead): point-to-plane then
-    slides along it, and a photometric method must take over.
-
-    Returns:
-        (that eigenvalue, its unit eigenvector (x, y) in base_link: the direction of
-        planar motion the surfaces constrain least, e.g. along the wall ahead).
-    """
+def _horizontal_normals(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray, depth_max: float,
+                        step: int) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """The horizontal parts (x, y in base_link) of the image's unit surface normals, floor
+    included, sampled every ``step`` pixels, and their count; None with fewer than 50."""
     z = depth[::step, ::step].astype(np.float64)
     z[z > depth_max] = 0.0
     xr, yr = _rays(camera, depth.shape, step)
@@ -197,12 +188,31 @@ def weakest_direction(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray
     ok &= (np.abs(duz) < tol) & (np.abs(dvz) < tol)
     m = np.count_nonzero(ok)
     if m < 50:
-        return 0.0, (0.0, 0.0)
+        return None
     n = np.stack([(duy * dvz - duz * dvy)[ok], (duz * dvx - dux * dvz)[ok], (dux * dvy - duy * dvx)[ok]], axis=1)
     # (np.linalg.norm's own sum of squares, without its wrapper: the same bits)
     n /= np.maximum(np.sqrt(np.add.reduce(n * n, axis=1, keepdims=True)), 1e-12)
     nb = n @ T_bc[:3, :3].T
-    nx, ny = nb[:, 0], nb[:, 1]
+    return nb[:, 0], nb[:, 1], m
+
+
+def weakest_direction(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray, depth_max: float,
+                      step: int = 2) -> tuple[float, tuple[float, float]]:
+    """How well point-to-plane odometry is constrained in the floor plane by this depth image.
+
+    The smallest eigenvalue of the mean of ``n_xy n_xyᵀ`` over the surface normals of
+    the image (floor included, with a zero horizontal part).  Near 0 when every
+    surface is parallel to one vertical plane (a wall ahead): point-to-plane then
+    slides along it, and a photometric method must take over.
+
+    Returns:
+        (that eigenvalue, its unit eigenvector (x, y) in base_link: the direction of
+        planar motion the surfaces constrain least, e.g. along the wall ahead).
+    """
+    normals = _horizontal_normals(depth, camera, T_bc, depth_max, step)
+    if normals is None:
+        return 0.0, (0.0, 0.0)
+    nx, ny, m = normals
     # np.mean is add.reduce over the elements divided by their count
     a, b, c = float(np.add.reduce(nx * nx) / m), float(np.add.reduce(nx * ny) / m), float(np.add.reduce(ny * ny) / m)
     # smallest eigenvalue of [[a, b], [b, c]] and its eigenvector
@@ -213,3 +223,16 @@ def weakest_direction(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray
         ux, uy = (1.0, 0.0) if a <= c else (0.0, 1.0)
     norm = math.hypot(ux, uy)
     return lam, (ux / norm, uy / norm)
+
+
+def constraint_along(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray, depth_max: float,
+                     direction: tuple[float, float], step: int = 2) -> float:
+    """How well this depth image constrains planar motion along ``direction`` (x, y in
+    base_link, unit): the mean of ``(n_xy · direction)²`` over its surface normals (floor
+    included), the quantity :func:`weakest_direction` minimises; 0 without normals."""
+    normals = _horizontal_normals(depth, camera, T_bc, depth_max, step)
+    if normals is None:
+        return 0.0
+    nx, ny, m = normals
+    d = nx * direction[0] + ny * direction[1]
+    return float(np.add.reduce(d * d) / m)

@@ -237,7 +237,7 @@ class Slam:
             elif depth_ok and 0 < self.cfg.odom_reset_countdown <= self._lost_frames:
                 self._reset(t_ns, cur, rgb, depth)
                 fitness, is_kf = 1.0, True
-        tracker.end(gray, depth)
+        tracker.end(gray, depth, cur, self._state != Tracking.LOST)
         grid = None
         if self._next_grid_ns is None:
             self._next_grid_ns = int(t_ns)

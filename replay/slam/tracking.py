@@ -18,7 +18,7 @@ from replay.geometry import delta_between, matrix_to_se2, planar_delta
 from replay.slam.config import SlamConfig
 from replay.slam.flow import feature_motion
 from replay.slam.memory import Memory
-from replay.slam.odometry import Registration, weakest_direction
+from replay.slam.odometry import Registration, constraint_along, weakest_direction
 
 _STRATEGIES = ("hybrid", "point_to_plane", "intensity")  # the odometry methods (Odom/Strategy)
 
@@ -52,6 +52,13 @@ class Tracker:
         self._period = 0.0                   # time since the previous frame (s)
         self._prev_gray: np.ndarray | None = None   # the previous frame (Odom/FeatureFallback)
         self._prev_depth: np.ndarray | None = None
+        self._prev_rgbd = None    # ... and its RGB-D image, when it was tracked (Odom/DegenerateStepCheck)
+        # Odom/DegenerateStepCheck: the frame in the reference keyframe by the frame-to-frame steps
+        # along its unconstrained direction (the accepted steps where the view does not constrain
+        # it); None until the next keyframe once a frame could not be chained
+        self._step_chain: np.ndarray | None = None
+        self._step_next: np.ndarray | None = None    # the chain at this frame, once accepted
+        self._step_velocity: np.ndarray | None = None  # the frame's step when it was moved to the chain
         # the frame in the reference keyframe by the corners' steps alone (Odom/FeatureCheckDrift);
         # None once a frame had no corner step, until the next keyframe
         self._chain: np.ndarray | None = None
@@ -67,16 +74,24 @@ class Tracker:
         """A new frame, ``period_ns`` after the previous one."""
         self._period = max(period_ns, 0) * 1e-9
 
-    def end(self, gray: np.ndarray | None, depth: np.ndarray) -> None:
-        """The frame is done: it is the previous one for Odom/FeatureFallback."""
+    def end(self, gray: np.ndarray | None, depth: np.ndarray, rgbd=None, tracked: bool = False) -> None:
+        """The frame is done: it is the previous one for Odom/FeatureFallback, and, ``tracked``
+        (its pose is ``pose``), for Odom/DegenerateStepCheck."""
         self._prev_gray, self._prev_depth = gray, depth
+        self._prev_rgbd = rgbd if tracked and self.cfg.odom_degenerate_step_check > 0.0 else None
 
     def accept(self, reg: Registration) -> None:
         """The frame is at ``reg.T`` in the reference keyframe."""
+        if self._step_chain is not None:
+            self._step_chain = self._step_next if self._step_next is not None else \
+                self._step_chain @ np.linalg.inv(self.T_ref_cur) @ reg.T
+        self._step_next = None
         prev = self.pose
         self.T_ref_cur = reg.T
         self.pose = self.memory.pose(self.ref) @ reg.T
         self.velocity = np.linalg.inv(prev) @ self.pose
+        if self._step_velocity is not None:   # moved to the chain (Odom/DegenerateStepCheck)
+            self.velocity, self._step_velocity = self._step_velocity, None
         self._last_fitness = reg.fitness
         self.path_m += planar_delta(self.velocity)[0]
 
@@ -87,6 +102,7 @@ class Tracker:
         self.pose = pose.copy()
         self._last_fitness = 1.0             # the keyframe registers perfectly on itself
         self._chain = np.eye(4)
+        self._step_chain, self._step_next = np.eye(4), None
 
     def place(self, kid: int, T: np.ndarray) -> None:
         """Relocalised: the frame is at ``T`` in keyframe ``kid``, its motion unknown."""
@@ -95,11 +111,13 @@ class Tracker:
         self.pose = self.memory.pose(kid) @ T
         self.velocity = np.eye(4)
         self._chain = None
+        self._step_chain = self._step_next = None
 
     def stop(self) -> None:
         """Lost: the motion guess is forgotten."""
         self.velocity = np.eye(4)
         self._chain = None
+        self._step_chain = self._step_next = None
 
     def follow_graph(self) -> None:
         """The graph moved the keyframes: the pose follows its reference."""
@@ -152,7 +170,64 @@ class Tracker:
             T[0, 3] -= d * ux
             T[1, 3] -= d * uy
             reg = Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
+        self._step_next = self._step_velocity = None
+        if kf.free_dir is not None and self.cfg.odom_degenerate_step_check > 0.0 and \
+                self._step_chain is not None and self.plausible(reg, guess):
+            reg = self._check_degenerate_step(cur, depth, reg, guess, kf.free_dir)
         return reg
+
+    def _constrains(self, depth: np.ndarray, free_dir: tuple[float, float]) -> bool:
+        """The frame's surfaces constrain the keyframe's direction ``free_dir`` (keyframe
+        coordinates) at least Odom/DegenerateStepConstraint (Odom/DegenerateStepCheck)."""
+        R = self.T_ref_cur[:2, :2]
+        u = (float(R[0, 0] * free_dir[0] + R[1, 0] * free_dir[1]), float(R[0, 1] * free_dir[0] + R[1, 1] * free_dir[1]))
+        # every other pixel, as the keyframe's own free direction: at the coarse step of the
+        # per-frame degeneracy check a far wall at the end of a corridor leaves no normal
+        return constraint_along(depth, self.camera, self.odom.T_bc, self.cfg.odom_depth_max, u,
+                                2) >= self.cfg.odom_degenerate_step_constraint
+
+    def _check_degenerate_step(self, cur, depth: np.ndarray, reg: Registration, guess: np.ndarray,
+                               free_dir: tuple[float, float]) -> Registration:
+        """Odom/DegenerateStepCheck: ``reg``, or ``reg`` moved along the keyframe's unconstrained
+        direction ``free_dir`` to the chain of frame-to-frame steps since the keyframe, where
+        the two are farther apart along it than the check's distance.
+
+        Along that direction the keyframe's view matches itself at several offsets (a corridor
+        whose walls are plain and whose doors or floor repeat): bench31/25 (oracle recording,
+        seed 0, replayed), 166.5-170 s, the frame registered against its keyframe from 0.0-0.4 m
+        ahead settles at 0.15 m (fitness 0.893), from 0.5-0.8 m at 0.64 m (0.883; the truth 0.65 m),
+        and the estimate stood still for 2.5 s while the robot drove 0.6 m.  Against the previous
+        frame, 2.5 cm away, there is one minimum: point-to-plane gave 2.1-2.5 cm a frame where
+        the far wall was in range.  The chain takes such a step only where the frame's own
+        surfaces constrain the direction (Odom/DegenerateStepConstraint: a wall in range at the
+        end of the corridor); elsewhere point-to-plane against the previous frame stalls as
+        well (bench31/31, 53-63 s, the same replay), and the chain follows the estimate.  The
+        check is on the chain, not on each step: one step's noise is a few millimetres either
+        way (compared step by step at 1 cm, the benchmark loops' drift doubled)."""
+        if self._prev_rgbd is None:
+            self._step_chain = None
+            return reg
+        if not self._constrains(depth, free_dir):
+            return reg
+        ff = self.odom.register(cur, self._prev_rgbd, self.velocity, "point_to_plane")
+        c = self.cfg
+        if not ff.solved or ff.fitness < c.odom_min_fitness or ff.inlier_rmse > c.odom_max_rmse or \
+                ff.out_of_plane > c.odom_max_out_of_plane or not self._within_limits(*planar_delta(ff.T)):
+            return reg
+        assert self._step_chain is not None
+        chain = self._step_chain @ ff.T
+        self._step_next = chain
+        ux, uy = free_dir
+        d = (reg.T[0, 3] - chain[0, 3]) * ux + (reg.T[1, 3] - chain[1, 3]) * uy
+        if abs(d) <= c.odom_degenerate_step_check:
+            return reg
+        # not judged as a step from the previous frame: it moves the frames before it too (the
+        # chain is what they were), and the motion from the previous frame is the chain's step
+        T = reg.T.copy()
+        T[0, 3] -= d * ux
+        T[1, 3] -= d * uy
+        self._step_velocity = ff.T
+        return Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
 
     def _track_methods(self, register, guess: np.ndarray, method: str, fallback: str) -> Registration:
         """The tracking registration: the method from the guess, from standing still and from the

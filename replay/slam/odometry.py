@@ -186,7 +186,7 @@ def _horizontal_normals(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarr
     # drop normals across depth discontinuities
     tol = 0.1 * zc
     ok &= (np.abs(duz) < tol) & (np.abs(dvz) < tol)
-    m = np.count_nonzero(ok)
+    m = int(np.count_nonzero(ok))
     if m < 50:
         return None
     n = np.stack([(duy * dvz - duz * dvy)[ok], (duz * dvx - dux * dvz)[ok], (dux * dvy - duy * dvx)[ok]], axis=1)

@@ -30,6 +30,21 @@ def off_arc(step: np.ndarray) -> float:
     return abs(y - x * math.tan(0.5 * yaw))
 
 
+def _offset_along(T: np.ndarray, ref: np.ndarray, u: tuple[float, float]) -> float:
+    """How far (m) the position of pose ``T`` lies beyond that of ``ref`` along the unit
+    direction ``u`` (x, y)."""
+    return (T[0, 3] - ref[0, 3]) * u[0] + (T[1, 3] - ref[1, 3]) * u[1]
+
+
+def _moved_along(reg: Registration, u: tuple[float, float], d: float) -> Registration:
+    """``reg`` with its position moved back by ``d`` along the unit direction ``u``: the rest
+    of the estimate (the turn, the position across ``u``) as it was."""
+    T = reg.T.copy()
+    T[0, 3] -= d * u[0]
+    T[1, 3] -= d * u[1]
+    return Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
+
+
 class Tracker:
     """The current frame's pose: in the reference keyframe (``T_ref_cur``) and in the map (``pose``).
 
@@ -164,12 +179,7 @@ class Tracker:
             # first estimate keeps the motion guess, the rest (the turn, the distance to the
             # wall) is measured
             reg = tried[0]
-            ux, uy = kf.free_dir
-            T = reg.T.copy()
-            d = (T[0, 3] - guess[0, 3]) * ux + (T[1, 3] - guess[1, 3]) * uy
-            T[0, 3] -= d * ux
-            T[1, 3] -= d * uy
-            reg = Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
+            reg = _moved_along(reg, kf.free_dir, _offset_along(reg.T, guess, kf.free_dir))
         self._step_next = self._step_velocity = None
         if kf.free_dir is not None and self.cfg.odom_degenerate_step_check > 0.0 and \
                 self._step_chain is not None and self.plausible(reg, guess):
@@ -217,17 +227,13 @@ class Tracker:
         assert self._step_chain is not None
         chain = self._step_chain @ ff.T
         self._step_next = chain
-        ux, uy = free_dir
-        d = (reg.T[0, 3] - chain[0, 3]) * ux + (reg.T[1, 3] - chain[1, 3]) * uy
+        d = _offset_along(reg.T, chain, free_dir)
         if abs(d) <= c.odom_degenerate_step_check:
             return reg
         # not judged as a step from the previous frame: it moves the frames before it too (the
         # chain is what they were), and the motion from the previous frame is the chain's step
-        T = reg.T.copy()
-        T[0, 3] -= d * ux
-        T[1, 3] -= d * uy
         self._step_velocity = ff.T
-        return Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
+        return _moved_along(reg, free_dir, d)
 
     def _track_methods(self, register, guess: np.ndarray, method: str, fallback: str) -> Registration:
         """The tracking registration: the method from the guess, from standing still and from the

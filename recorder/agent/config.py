@@ -26,6 +26,12 @@ class ExploreConfig:
     preferred_frontier_size: float = param(0.0, "frontiers at least this long (m) are the goals while "
                                            "any is left; shorter ones, down to min_frontier_size, "
                                            "only after (0: no preference)", range=(0.0, None))
+    tour_scale: float = param(0.0, "weight of the length (m) of a short tour from a frontier through every "
+                              "other one, added to its cost, so that the goal is the first of a short "
+                              "tour rather than the nearest (0: explore_lite's one-at-a-time ranking)",
+                              range=(0.0, None))
+    tour_cell: float = param(0.2, "tour_scale: the cell size (m) of the coarse map the tour's distances "
+                             "are measured on", range=(0.05, 2.0))
     planner_frequency: float = param(1.0, "frontier re-evaluation rate (Hz)", range=(0.01, 100.0))
     stall_timeout: float = param(2.0, "after the recovery turn, frontiers still unreachable this long (s) "
                                  "are blacklisted", range=(0.0, None))

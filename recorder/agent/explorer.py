@@ -18,6 +18,7 @@ from recorder.agent.follower import PathFollower
 from recorder.agent.frontiers import Frontier, find_frontiers, frontier_cost, frontier_gain, with_unknown_area
 from recorder.agent.mapproc import clear_disk, expand, stamp_occupied
 from recorder.agent.planner import Plan, PlanningMap, make_planner
+from recorder.agent.tour import tour_lengths
 from replay.grid import OccupancyGrid
 
 _EPS = 1e-9
@@ -93,6 +94,7 @@ class Explorer:
         self._progress: list[list] = []
         self._recovery_end: float | None = None   # when the recovery turn ended (stall clock)
         self._recovered = False                   # a recovery ran since a goal was last reachable
+        self._tour: dict[int, float] = {}          # id(frontier) -> its tour term, this evaluation
 
     @property
     def bump_marks(self) -> list[tuple[float, float]]:
@@ -270,7 +272,7 @@ class Explorer:
         cur = min(near, key=lambda s: math.dist(s.frontier.centroid, goal))
         cost = cur.cost
         if cost is None:  # not evaluated (branch and bound): cost it now
-            cost = self._path_cost(cur.frontier, pose)
+            cost = self._path_cost(cur.frontier, pose) + self._tour.get(id(cur.frontier), 0.0)
         if cost == math.inf or _cost(ranked[0]) < cost - self.cfg.goal_switch_margin:
             return ranked
         return [cur] + [s for s in ranked if s is not cur]
@@ -313,21 +315,34 @@ class Explorer:
         self.frontiers = []
         self.goal, self.path, self.plan = None, [], Plan.none("nothing to explore")
 
+    def _tour_terms(self, found: list[Frontier]) -> list[float]:
+        """``tour_scale`` × each frontier's tour through the others (recorder.agent.tour); zeros
+        when the option is off."""
+        self._tour = {}
+        if not self.cfg.tour_scale or len(found) < 2:
+            return [0.0] * len(found)
+        lengths = tour_lengths(self._pmap(0), [f.centroid for f in found], self.cfg.tour_cell)
+        terms = [self.cfg.tour_scale * t for t in lengths]
+        self._tour = {id(f): t for f, t in zip(found, terms)}
+        return terms
+
     def _score(self, found: list[Frontier], pose) -> list[ScoredFrontier]:
         cfg = self.cfg
         tol = self.follower.cfg.waypoint_tolerance
+        tour = self._tour_terms(found)
         if not cfg.use_path_cost:
-            return [ScoredFrontier(f, frontier_cost(f, pose, cfg, steer_tolerance=tol)) for f in found]
+            return [ScoredFrontier(f, frontier_cost(f, pose, cfg, steer_tolerance=tol) + t)
+                    for f, t in zip(found, tour)]
         # Branch and bound: the straight line is a lower bound of the path, the turn term is >= 0.
         lb = [cfg.potential_scale * math.dist(pose[:2], f.centroid) - cfg.gain_scale * frontier_gain(f, cfg)
-              for f in found]
+              + t for f, t in zip(found, tour)]
         order = sorted(range(len(found)), key=lambda i: lb[i])
         costs: list[float | None] = [None] * len(found)
         best = math.inf
         for i in order:
             if lb[i] >= best:
                 break
-            costs[i] = c = self._path_cost(found[i], pose)
+            costs[i] = c = self._path_cost(found[i], pose) + tour[i]
             best = min(best, c)
         return [ScoredFrontier(f, c) for f, c in zip(found, costs)]
 

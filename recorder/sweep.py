@@ -261,17 +261,39 @@ class Stop:
                     pass
 
 
+def _log_revision(path: Path) -> str | None:
+    """The code revision a complete log says it was recorded at (None where it names none)."""
+    from replay.log.metadata import REVISION, VERSIONS
+    return _read_complete(path, lambda log: (log.metadata().get(VERSIONS) or {}).get(REVISION))
+
+
 def run_job(job: Job, out_dir: str, retries: int = 2, timeout_s: float | None = None,
-            stop: Stop | None = None) -> JobResult:
+            stop: Stop | None = None, revision: str | None = None) -> JobResult:
     """Run one job (skipping it if its complete log exists), retrying a crash ``retries`` times.
 
     This is the job function of both backends; ``stop`` (local backend) ends it early on Ctrl-C,
     as ``interrupted``, without a retry and without keeping the session's unfinished log.
+
+    ``revision`` is the code revision the sweep started at (``replay.log.metadata.code_revision``;
+    None: not checked).  Each session is a fresh process that imports the checkout as it is when
+    it starts, so a checkout changed during a sweep (a commit, a checkout, a first edit) would
+    record the rest of the sweep with other code under the same names and labels.  A job whose
+    checkout no longer is at ``revision`` when it would start, or whose log names another
+    revision, fails with that said and keeps no log; the sweep run again resumes with the code as
+    it is then (and refuses logs of another configuration, :func:`check_resumable`).  Further
+    edits to a checkout that was already modified when the sweep started are not seen: the
+    revision of both is ``<sha>-dirty``.
     """
     out = Path(out_dir)
     final = out / job.name
     if is_complete(final):
         return JobResult(job.name, "skipped")
+    if revision is not None:
+        from replay.log.metadata import code_revision
+        now = code_revision()
+        if now != revision:
+            return JobResult(job.name, "failed", 0, error=f"the checkout changed under the sweep: it started at "
+                             f"{revision}, the code is now at {now}; not started (run the sweep again)")
     stop = stop or Stop()
     tmp = out / f".{job.name}.partial"
     argv = [sys.executable, "-m", "recorder.cli", "session", "--scene", job.scene, "--variant", job.variant,
@@ -299,6 +321,12 @@ def run_job(job: Job, out_dir: str, retries: int = 2, timeout_s: float | None = 
         if stop.event.is_set():
             break
         if proc.returncode == 0 and is_complete(tmp):
+            rec = _log_revision(tmp) if revision is not None else None
+            if rec is not None and rec != revision:
+                tmp.unlink(missing_ok=True)
+                return JobResult(job.name, "failed", attempt, error=f"the checkout changed under the sweep: "
+                                 f"it started at {revision}, this session ran at {rec}; its log is not kept "
+                                 "(run the sweep again)")
             os.replace(tmp, final)
             lines = stdout.strip().splitlines()
             return JobResult(job.name, "done", attempt, summary=lines[0] if lines else "")
@@ -331,6 +359,8 @@ def run_sweep(jobs: list[Job], out_dir: str | Path, *, workers: int = 1, backend
     if not allow_mixed:
         check_resumable(jobs, out)
     write_manifest(out, jobs, suite)
+    from replay.log.metadata import code_revision
+    revision = code_revision()   # every job must run this code (run_job)
     from tqdm import tqdm
     bar = tqdm(total=len(jobs), unit="job", desc="sweep", disable=None if progress else True)
     result = SweepResult()
@@ -349,7 +379,7 @@ def run_sweep(jobs: list[Job], out_dir: str | Path, *, workers: int = 1, backend
             stop = Stop()
             pool = ThreadPoolExecutor(max_workers=max(1, workers))
             try:
-                futures = [pool.submit(run_job, j, str(out), retries, timeout_s, stop) for j in jobs]
+                futures = [pool.submit(run_job, j, str(out), retries, timeout_s, stop, revision) for j in jobs]
                 for f in as_completed(futures):
                     done(f.result())
             except KeyboardInterrupt:
@@ -362,7 +392,7 @@ def run_sweep(jobs: list[Job], out_dir: str | Path, *, workers: int = 1, backend
             finally:
                 pool.shutdown(wait=True)
         elif backend == "ray":
-            _run_ray(jobs, out, workers, address, retries, timeout_s, done)
+            _run_ray(jobs, out, workers, address, retries, timeout_s, done, revision)
         else:
             raise SweepError(f"unknown backend {backend!r}: valid backends: local, ray")
     finally:
@@ -372,7 +402,8 @@ def run_sweep(jobs: list[Job], out_dir: str | Path, *, workers: int = 1, backend
     return result
 
 
-def _run_ray(jobs, out: Path, workers: int, address: str | None, retries: int, timeout_s, done) -> None:
+def _run_ray(jobs, out: Path, workers: int, address: str | None, retries: int, timeout_s, done,
+             revision: str | None = None) -> None:
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     try:
         import ray
@@ -388,7 +419,7 @@ def _run_ray(jobs, out: Path, workers: int, address: str | None, retries: int, t
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(run_job)
         # ray's overloads of remote() type run_job by its two required parameters alone
-        pending = [task.remote(j, str(out.resolve()), retries, timeout_s)  # type: ignore[call-arg]
+        pending = [task.remote(j, str(out.resolve()), retries, timeout_s, None, revision)  # type: ignore[call-arg]
                    for j in jobs]
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)

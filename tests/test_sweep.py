@@ -47,6 +47,28 @@ def test_a_hanging_job_is_retried_a_bounded_number_of_times_and_the_sweep_goes_o
     assert run_job(ok, str(tmp_path), retries=1).status == "done"
 
 
+def test_a_job_run_by_other_code_than_the_sweep_started_with_keeps_no_log(tmp_path, monkeypatch):
+    """Each session is a fresh process that imports the checkout as it is then: a commit or an
+    edit during a sweep would record the rest of it with other code under the same labels."""
+    from replay.log.metadata import code_revision
+    now = code_revision()
+    if now is None:
+        pytest.skip("not run from a git checkout: logs name no revision")
+    job = Job("bench31/01", "orient", "rgbd", 0, 0, 1.0)
+    started = "0" * 40      # the revision a sweep started at, before the checkout moved on
+    r = run_job(job, str(tmp_path), retries=0, revision=started)
+    assert r.status == "failed" and r.attempts == 0 and "changed under the sweep" in r.error
+    assert started in r.error and now in r.error
+    # a session that started before the change and recorded the new code is not kept either
+    monkeypatch.setattr("replay.log.metadata.code_revision", lambda: started)
+    r = run_job(job, str(tmp_path), retries=0, revision=started)
+    assert r.status == "failed" and r.attempts == 1 and f"this session ran at {now}" in r.error
+    assert not (tmp_path / job.name).exists() and not list(tmp_path.glob(".*partial*"))
+    # at the same revision the job is done as always
+    monkeypatch.undo()
+    assert run_job(job, str(tmp_path), retries=0, revision=now).status == "done"
+
+
 def test_sweep_cli_summarises_and_rejects_bad_input(tmp_path, capsys):
     from recorder.cli import main
     cli = [sys.executable, "-m", "recorder.cli", "sweep", "-q"]

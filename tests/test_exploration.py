@@ -145,6 +145,26 @@ def test_a_long_noisy_frontier_survives_expand():
     assert ex.finished and ex.end_reason == "fragmented"
 
 
+def test_an_obstacle_drawn_over_the_robot_does_not_end_exploration():
+    """bench31/31 (SLAM, orient, seed 2) ended "explored" at 46 % with 15 frontiers reachable:
+    SLAM had drawn an obstacle over the robot's cell, the nearest free cell was a pocket of one
+    cell inside it, and the frontier search from there found nothing."""
+    d = np.full((60, 80), FREE, np.int8)
+    d[0, :] = d[-1, :] = d[:, 0] = OCCUPIED
+    d[:, 79] = UNKNOWN                      # the room is open to the east: a 2.9 m frontier
+    d[1:59, 78] = FREE
+    d[28:33, 18:23] = OCCUPIED              # noise over the robot at cell (30, 20) ...
+    d[30, 21] = FREE                        # ... walling in one free cell next to it
+    g = OccupancyGrid(d, 0.05, (0.0, 0.0))
+    robot = (20.5 * 0.05, 30.5 * 0.05)
+    assert find_frontiers(g, robot, 0.0) == []          # the search from that pocket
+    ex = Explorer(variant_explore("orient"), PlannerConfig(), FollowerConfig(look_around=False), TURN)
+    ex.step(g, (robot[0], robot[1], 0.0), True, 0.0)
+    assert not ex.finished and ex.end_reason is None
+    assert ex.goal is not None and ex.goal[0] > 3.5 and ex.plan.ok
+    assert [round(s.frontier.size, 2) for s in ex.frontiers] == [2.9]   # the east opening, 58 cells
+
+
 def test_nothing_left_ends_with_explored():
     ex = Explorer(variant_explore("orient"), follower=FollowerConfig(look_around=False))
     d = np.zeros((20, 20), np.int8)

@@ -19,7 +19,7 @@ from recorder.agent.frontiers import Frontier, find_frontiers, frontier_cost, fr
 from recorder.agent.mapproc import clear_disk, expand, stamp_occupied
 from recorder.agent.planner import Plan, PlanningMap, make_planner
 from recorder.agent.tour import tour_lengths
-from replay.grid import OccupancyGrid
+from replay.grid import OCCUPIED, OccupancyGrid
 
 _EPS = 1e-9
 
@@ -227,7 +227,7 @@ class Explorer:
         """Frontier re-evaluation (1 Hz): rank frontiers, pick the goal, plan to it."""
         self._next_eval = t + 1.0 / self.cfg.planner_frequency
         assert self.frontier_map is not None, "evaluated before the first map"
-        cells = find_frontiers(self.frontier_map, pose[:2], 0.0)
+        cells = find_frontiers(self._search_map(pose), pose[:2], 0.0)
         sized = [f for f in cells if f.size >= self.cfg.min_frontier_size - 1e-9]
         found = [f for f in sized if not self._blacklisted(f.centroid)]
         if self.cfg.preferred_frontier_size > self.cfg.min_frontier_size:
@@ -258,6 +258,21 @@ class Explorer:
                     self._accept(plan, t)
                     return
         self._stall(found, t)
+
+    def _search_map(self, pose) -> OccupancyGrid:
+        """The map frontiers are searched on: the frontier map, with the robot's footprint cleared
+        of obstacles when SLAM put one on the robot's own cell, as planning does ("start in
+        obstacle").  The search starts from the robot's cell, or from the nearest free cell when
+        the robot's is not free (explore_lite's ``nearestCell``); with an obstacle drawn over the
+        robot, the nearest free cell can be a pocket of one cell walled in by that noise, and the
+        search from it finds no frontier at all: bench31/31 (SLAM, orient, seed 2) ended
+        ``explored`` at 46 % at 116 s with 15 frontiers reachable round it."""
+        g = self.frontier_map
+        assert g is not None, "searched before the first map"
+        r, c = g.world_to_cell(pose[0], pose[1])
+        if 0 <= r < g.shape[0] and 0 <= c < g.shape[1] and g.data[r, c] == OCCUPIED:
+            return clear_disk(g, pose[0], pose[1], self.pcfg.robot_radius)
+        return g
 
     def _keep_current(self, ranked: list[ScoredFrontier], scored: list[ScoredFrontier],
                       pose) -> list[ScoredFrontier]:

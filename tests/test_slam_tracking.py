@@ -550,12 +550,13 @@ def test_a_short_turn_after_a_drive_keeps_its_heading_with_the_check_on_turns(tm
     assert fixed.yaw_err_deg_max < 3.5
 
 
-@pytest.mark.parametrize("overrides,holds", [([], False), (["Odom/DegenerateStepCheck=0.1"], True)])
+@pytest.mark.parametrize("overrides,holds", [(["Odom/DegenerateStepCheck=0"], False), ([], True)])
 def test_a_drive_down_a_corridor_whose_view_repeats_is_not_stopped_short(overrides, holds):
     """bench31/25, 166.4 s into an oracle recording replayed with SLAM (tools/bench_slam_large.py):
     0.9 m straight down a corridor with plain walls toward a wall 8.4 m ahead.  Against its
     keyframe the view fits itself 0.5 m further on as well as where it is, and the estimate
-    stops after 0.17 m.  With Odom/DegenerateStepCheck the estimate follows the chain of
+    stops after 0.17 m without Odom/DegenerateStepCheck (0).  With it (the default, 0.1 m) the
+    estimate follows the chain of
     frame-to-frame steps once the far wall is within Odom/DepthMax, 0.4 m into the drive (before
     that nothing in view measures motion along the corridor: the chain then follows the
     estimate; at the check's 0.1 m the estimate ends 0.5 m ahead, 0.1 m short of the chain)."""

@@ -90,7 +90,7 @@ class SlamConfig:
     odom_degenerate_motion_prior: bool = param(True, "on a keyframe below Odom/MinPlanarConstraint, the "
                                                "direction its surfaces leave unconstrained (along a plain "
                                                "wall ahead) keeps the motion guess", key="Odom/DegenerateMotionPrior")
-    odom_degenerate_step_check: float = param(0.0, "on such a keyframe the frame is also registered "
+    odom_degenerate_step_check: float = param(0.1, "on such a keyframe the frame is also registered "
                                               "against the previous frame (point-to-plane, from the last "
                                               "step) where its own surfaces constrain the unconstrained "
                                               "direction (Odom/DegenerateStepConstraint); where the "

@@ -593,3 +593,23 @@ def test_a_wall_at_the_end_of_a_corridor_constrains_motion_along_it_only_within_
     assert constraint_along(depth, SLAM_CAMERA, T_bc, 8.0, (0.0, 1.0)) > 0.3
     assert constraint_along(depth, SLAM_CAMERA, T_bc, 8.0, (1.0, 0.0)) > 0.02
     assert constraint_along(depth, SLAM_CAMERA, T_bc, 7.0, (1.0, 0.0)) < 0.01
+
+
+@pytest.mark.parametrize("overrides,holds", [([], False), (["Odom/PlanarFallback=0.01"], True)])
+def test_a_turn_in_place_past_one_plain_wall_keeps_track_with_the_planar_fallback(overrides, holds):
+    """bench31/01's look-around (SLAM, every variant, 4.1 s): facing one plain wall 0.6-1.7 m away,
+    all nine registrations tried came back unsolved (one plane, no texture: a singular 6-DoF
+    system) and the frame was lost for 8 s.  One vertical plane still fixes the heading and the
+    distance to it: Odom/PlanarFallback solves the floor-plane motion with a prior on the slide."""
+    from recorder.sim.suites import load_scene
+
+    with World(load_scene("bench31/01"), CAMERA) as w:
+        assert w.set_pose(2.98, 1.233, math.radians(-136.66))
+        slam = Slam(apply_overrides(SlamConfig(), overrides), SLAM_CAMERA)
+        start, outs = _run(w, slam, [Action.LEFT] * 40 + [None])
+        dist, dyaw = _error(w, start, outs[-1])
+    lost = any(o.tracking == Tracking.LOST for o in outs)
+    if holds:
+        assert not lost and dyaw < 2.0 and dist < 0.05
+    else:
+        assert lost

@@ -22,6 +22,7 @@ _od = o3d.t.pipelines.odometry
 # Open3D's dense methods, solved by replay.slam.pyramids.multi_scale on numpy-built pyramids
 METHODS = ("point_to_plane", "intensity", "hybrid")
 PLANAR = "planar_intensity"  # replay/slam/planar.py: direct photometric alignment in SE(2)
+PLANAR_ICP = "planar_point_to_plane"  # replay/slam/planar_icp.py: point-to-plane in SE(2), with a prior
 
 
 def pin_threads() -> None:
@@ -86,6 +87,7 @@ class Odometry:
         self.intensity_huber = 0.1   # Open3D's default intensity_huber_delta
         self._levels = max(len(self.criteria), len(self.fallback_criteria))
         self.planar = planar
+        self.planar_icp_prior = 1e-4   # Odom/PlanarFallback's prior toward the guess (set by the tracker)
 
     def register(self, source: o3d.t.geometry.RGBDImage, target: o3d.t.geometry.RGBDImage,
                  guess: np.ndarray, method: str | None = None) -> Registration:
@@ -101,6 +103,8 @@ class Odometry:
         crit = self.criteria if meth == self.method else self.fallback_criteria
         if meth == PLANAR:
             return self._register_planar(source, target, guess, crit)
+        if meth == PLANAR_ICP:
+            return self._register_planar_icp(source, target, guess, crit)
         init = self.T_cb @ guess @ self.T_bc
         try:
             T_cam, fitness, rmse = multi_scale(self._frame(source), self._frame(target), init, crit, meth,
@@ -130,6 +134,16 @@ class Odometry:
         return _cached(self._pyramids, rgbd, lambda: Pyramid(
             gray(rgbd.color.as_tensor().numpy()), rgbd.depth.as_tensor().numpy()[..., 0], levels),
             fits=lambda pyr: len(pyr.images) >= levels)
+
+    def _register_planar_icp(self, source, target, guess: np.ndarray, crit) -> Registration:
+        from replay.slam.planar_icp import align_planar_icp
+
+        T, fitness, rmse, solved = align_planar_icp(
+            self._frame(source), self._frame(target), guess, self.T_bc, [int(c.max_iteration) for c in crit],
+            self.depth_outlier, self.depth_huber, self.planar_icp_prior)
+        if not solved:
+            return Registration(guess.copy(), 0.0, 0.0, 0.0, False)
+        return Registration(T, fitness, rmse, 0.0, True)
 
     def _register_planar(self, source, target, guess: np.ndarray, crit) -> Registration:
         from replay.slam.planar import align_planar

@@ -208,7 +208,15 @@ class Slam:
                 local = tracker.track_local(cur) if depth_ok else None
                 if local is None and depth_ok:   # the new keyframe needs this frame's depth
                     local = tracker.track_features(gray)
-                if local is None:
+                planar = None
+                if local is None and depth_ok and self.cfg.odom_planar_fallback > 0.0:
+                    planar = tracker.track_planar(cur)
+                if planar is not None:
+                    fitness, rmse = planar.fitness, planar.inlier_rmse
+                    tracker.accept(planar)
+                    is_kf = self._maybe_keyframe(t_ns, cur, rgb, depth, planar)
+                    self._state = Tracking.OK
+                elif local is None:
                     self._enter_lost()
                 else:
                     kid, reg = local

@@ -18,7 +18,7 @@ from replay.geometry import delta_between, matrix_to_se2, planar_delta
 from replay.slam.config import SlamConfig
 from replay.slam.flow import feature_motion
 from replay.slam.memory import Memory
-from replay.slam.odometry import Registration, constraint_along, weakest_direction
+from replay.slam.odometry import PLANAR_ICP, Registration, constraint_along, weakest_direction
 
 _STRATEGIES = ("hybrid", "point_to_plane", "intensity")  # the odometry methods (Odom/Strategy)
 
@@ -408,6 +408,18 @@ class Tracker:
         return reg
 
     # -- before a loss -----------------------------------------------------------------------------
+    def track_planar(self, cur) -> Registration | None:
+        """Odom/PlanarFallback: the frame registered against the reference keyframe in the floor
+        plane (x, y, yaw) with a prior toward the motion guess, or None where that is not
+        plausible either.  The last try before a loss, after the local keyframes and the
+        features: one plain wall in view makes the 6-DoF systems singular (bench31/01, 4.1 s, in
+        the look-around, all nine tries unsolved), yet it fixes the heading and the distance to
+        the wall, and the prior holds the slide along it."""
+        guess = self.guess()
+        self.odom.planar_icp_prior = self.cfg.odom_planar_fallback
+        reg = self.odom.register(cur, self.memory[self.ref].rgbd, guess, PLANAR_ICP)
+        return reg if self.plausible(reg, guess) else None
+
     def track_local(self, cur) -> tuple[int, Registration] | None:
         """Odom/LocalKeyframes: the frame registered against another keyframe near the predicted
         pose, as the reference would have been (RTAB-Map's odometry tracks against a local map of

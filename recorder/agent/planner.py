@@ -50,6 +50,31 @@ class Plan:
         return Plan(False, [], math.inf, math.inf, reason, expansions)
 
 
+def grid_graph(free: np.ndarray, cost: np.ndarray, cell: float, corner_cutting: bool = False) -> csr_matrix:
+    """The 8-connected graph of a grid's ``free`` cells, for scipy's Dijkstra: an edge between
+    neighbours weighs its length (``cell`` metres, × √2 diagonally) times the mean of the two
+    cells' ``cost``.  Without ``corner_cutting`` a diagonal needs both orthogonal cells free too."""
+    H, W = free.shape
+    rows, cols, wts = [], [], []
+    idx = np.arange(H * W).reshape(H, W)
+    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        r0, r1 = slice(0, H - dr), slice(dr, H)
+        c0, c1 = (slice(0, W - dc), slice(dc, W)) if dc >= 0 else (slice(1, W), slice(0, W - 1))
+        ok = free[r0, c0] & free[r1, c1]
+        step = 1.0
+        if dr and dc:
+            step = _SQ2
+            if not corner_cutting:
+                ok &= free[r0, c1] & free[r1, c0]
+        a, b = idx[r0, c0][ok], idx[r1, c1][ok]
+        wgt = step * 0.5 * (cost[r0, c0][ok] + cost[r1, c1][ok]) * cell
+        rows += [a, b]
+        cols += [b, a]
+        wts += [wgt, wgt]
+    n = H * W
+    return csr_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+
+
 class PlanningMap:
     """The planner's view of one exploration map: blocked cells, costs, distance fields.
 
@@ -102,27 +127,7 @@ class PlanningMap:
 
     # -- distance fields -----------------------------------------------------------
     def _build_graph(self) -> csr_matrix:
-        H, W = self.H, self.W
-        free = ~self.blocked
-        cost = self.cost
-        rows, cols, wts = [], [], []
-        idx = np.arange(H * W).reshape(H, W)
-        for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
-            r0, r1 = slice(0, H - dr), slice(dr, H)
-            c0, c1 = (slice(0, W - dc), slice(dc, W)) if dc >= 0 else (slice(1, W), slice(0, W - 1))
-            ok = free[r0, c0] & free[r1, c1]
-            step = 1.0
-            if dr and dc:  # no corner cutting: both orthogonal cells must be free too
-                step = _SQ2
-                ok &= free[r0, c1] & free[r1, c0]
-            a, b = idx[r0, c0][ok], idx[r1, c1][ok]
-            wgt = step * 0.5 * (cost[r0, c0][ok] + cost[r1, c1][ok]) * self.resolution
-            rows += [a, b]
-            cols += [b, a]
-            wts += [wgt, wgt]
-        n = H * W
-        return csr_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))),
-                          shape=(n, n))
+        return grid_graph(~self.blocked, self.cost, self.resolution)
 
     def field(self, root: int, weight: float = 1.0) -> list[float]:
         """``weight`` × grid (8-connected, unknown-weighted) cost from ``root`` to every cell.

@@ -16,13 +16,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from recorder.agent.planner import PlanningMap
-
-_SQ2 = math.sqrt(2.0)
-
+from recorder.agent.planner import PlanningMap, grid_graph
 
 class CoarseMap:
     """A coarse copy of a :class:`PlanningMap` for distances between frontiers.
@@ -52,24 +48,7 @@ class CoarseMap:
         self.cost = np.where(known_c, 1.0, pm.unknown_cost)
         self.h, self.w = h, w
         self._pm = pm
-        self._graph = self._build()
-
-    def _build(self) -> csr_matrix:
-        h, w, free, cost = self.h, self.w, self.free, self.cost
-        idx = np.arange(h * w).reshape(h, w)
-        rows, cols, wts = [], [], []
-        for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
-            r0, r1 = slice(0, h - dr), slice(dr, h)
-            c0, c1 = (slice(0, w - dc), slice(dc, w)) if dc >= 0 else (slice(1, w), slice(0, w - 1))
-            ok = free[r0, c0] & free[r1, c1]
-            a, b = idx[r0, c0][ok], idx[r1, c1][ok]
-            step = (_SQ2 if dr and dc else 1.0) * self.step
-            wgt = step * 0.5 * (cost[r0, c0][ok] + cost[r1, c1][ok])
-            rows += [a, b]
-            cols += [b, a]
-            wts += [wgt, wgt]
-        n = h * w
-        return csr_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+        self._graph = grid_graph(self.free, self.cost, self.step, corner_cutting=True)
 
     def cell_of(self, xy: tuple[float, float], search: float = 1.0) -> int | None:
         """The coarse cell of a world point, or the nearest passable one within ``search`` (m)

@@ -66,12 +66,14 @@ class Odometry:
         iterations: iterations per pyramid level, coarsest first (Open3D's order).
         planar: project estimates to SE(2).
         depth_outlier, depth_huber: Open3D's depth_outlier_trunc and depth_huber_delta (m).
+        planar_icp_prior: weight of ``planar_point_to_plane``'s prior toward the guess
+            (Odom/PlanarFallback).
     """
 
     def __init__(self, camera: PinholeCamera, mount_height: float, strategy: str, depth_max: float,
                  iterations: list[int], planar: bool = True,
                  fallback_iterations: list[int] | None = None, depth_outlier: float = 0.07,
-                 depth_huber: float = 0.05):
+                 depth_huber: float = 0.05, planar_icp_prior: float = 0.01):
         self.camera = camera
         self.T_bc = base_to_camera_optical(mount_height)
         self.T_cb = np.linalg.inv(self.T_bc)
@@ -87,7 +89,7 @@ class Odometry:
         self.intensity_huber = 0.1   # Open3D's default intensity_huber_delta
         self._levels = max(len(self.criteria), len(self.fallback_criteria))
         self.planar = planar
-        self.planar_icp_prior = 1e-4   # Odom/PlanarFallback's prior toward the guess (set by the tracker)
+        self.planar_icp_prior = float(planar_icp_prior)   # planar_point_to_plane's prior toward the guess
 
     def register(self, source: o3d.t.geometry.RGBDImage, target: o3d.t.geometry.RGBDImage,
                  guess: np.ndarray, method: str | None = None) -> Registration:

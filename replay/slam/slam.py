@@ -116,7 +116,7 @@ class Slam:
         c = config
         self.odom = Odometry(camera, mount_height, c.odom_strategy, c.odom_depth_max, c.odom_iterations,
                              c.odom_planar, c.odom_fallback_iterations, c.odom_depth_outlier,
-                             c.odom_depth_huber)
+                             c.odom_depth_huber, c.odom_planar_fallback)
         self.scans = ScanBuilder.from_config(c, camera, mount_height)
         self.memory = Memory(c, camera, self.odom)
         self.tracker = Tracker(c, camera, self.memory)

@@ -416,7 +416,6 @@ class Tracker:
         the look-around, all nine tries unsolved), yet it fixes the heading and the distance to
         the wall, and the prior holds the slide along it."""
         guess = self.guess()
-        self.odom.planar_icp_prior = self.cfg.odom_planar_fallback
         reg = self.odom.register(cur, self.memory[self.ref].rgbd, guess, PLANAR_ICP)
         return reg if self.plausible(reg, guess) else None
 

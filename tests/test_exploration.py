@@ -165,6 +165,35 @@ def test_an_obstacle_drawn_over_the_robot_does_not_end_exploration():
     assert [round(s.frontier.size, 2) for s in ex.frontiers] == [2.9]   # the east opening, 58 cells
 
 
+def test_a_pocket_of_noise_round_an_unknown_robot_cell_does_not_end_exploration():
+    """bench31/27 (SLAM, base and bump, seed 0, at e14a1ba) ended "fragmented" at 74 % with 5
+    frontiers reachable: the robot's cell was unknown inside a ring SLAM had drawn round it, the
+    nearest free cell was a one-cell pocket in the ring, and the search from there found only a
+    frontier shorter than the minimum.  Not an obstacle on the robot, so the occupied-cell rule
+    did not apply."""
+    d = np.full((60, 80), FREE, np.int8)
+    d[0, :] = d[-1, :] = d[:, 0] = OCCUPIED
+    d[:, 79] = UNKNOWN                      # the room is open to the east: a 2.9 m frontier
+    d[1:59, 78] = FREE
+    d[28:33, 18:23] = OCCUPIED              # a ring of noise round the robot at cell (30, 20) ...
+    d[29:32, 19:22] = UNKNOWN               # ... unknown inside, the robot's cell too ...
+    d[30, 21] = FREE                        # ... but for one free cell next to it
+    g = OccupancyGrid(d, 0.05, (0.0, 0.0))
+    robot = (20.5 * 0.05, 30.5 * 0.05)
+    cfg = variant_explore("base")
+    assert all(f.size < cfg.min_frontier_size for f in find_frontiers(g, robot, 0.0))  # from the pocket
+    ex = Explorer(cfg, PlannerConfig(), FollowerConfig(look_around=False), TURN)
+    ex.step(g, (robot[0], robot[1], 0.0), True, 0.0)
+    assert not ex.finished and ex.end_reason is None
+    assert ex.goal is not None and ex.goal[0] > 3.5 and ex.plan.ok
+    # a robot on a free cell is searched from as it stands: a pocket round it is its own business
+    d2 = d.copy()
+    d2[30, 20] = FREE
+    ex = Explorer(cfg, PlannerConfig(), FollowerConfig(look_around=False), TURN)
+    ex.step(OccupancyGrid(d2, 0.05, (0.0, 0.0)), (robot[0], robot[1], 0.0), True, 0.0)
+    assert ex.finished and ex.end_reason == "fragmented"
+
+
 def test_nothing_left_ends_with_explored():
     ex = Explorer(variant_explore("orient"), follower=FollowerConfig(look_around=False))
     d = np.zeros((20, 20), np.int8)

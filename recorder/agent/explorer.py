@@ -19,7 +19,7 @@ from recorder.agent.frontiers import Frontier, find_frontiers, frontier_cost, fr
 from recorder.agent.mapproc import clear_disk, expand, stamp_occupied
 from recorder.agent.planner import Plan, PlanningMap, make_planner
 from recorder.agent.tour import tour_lengths
-from replay.grid import OCCUPIED, OccupancyGrid
+from replay.grid import FREE, OCCUPIED, OccupancyGrid
 
 _EPS = 1e-9
 
@@ -229,6 +229,17 @@ class Explorer:
         assert self.frontier_map is not None, "evaluated before the first map"
         cells = find_frontiers(self._search_map(pose), pose[:2], 0.0)
         sized = [f for f in cells if f.size >= self.cfg.min_frontier_size - 1e-9]
+        if not sized and not self._on_free_cell(pose):
+            # the robot's cell is unknown (or was occupied) and the search from the nearest free
+            # cell found no frontier of the minimum size: that cell can be a pocket walled in by
+            # map noise round the robot (bench31/27, SLAM, base and bump, seed 0, at e14a1ba:
+            # ended ``fragmented`` at 179 s, 74 %, from a one-cell pocket in a ring of noise,
+            # with 5 frontiers reachable round it).  The footprint is where the robot stands:
+            # searched again with it free
+            g = self.frontier_map
+            cells = find_frontiers(clear_disk(g, pose[0], pose[1], self.pcfg.robot_radius, unknown=True),
+                                   pose[:2], 0.0)
+            sized = [f for f in cells if f.size >= self.cfg.min_frontier_size - 1e-9]
         found = [f for f in sized if not self._blacklisted(f.centroid)]
         if self.cfg.preferred_frontier_size > self.cfg.min_frontier_size:
             # the long frontiers first: chasing every short gap round furniture while a corridor
@@ -273,6 +284,12 @@ class Explorer:
         if 0 <= r < g.shape[0] and 0 <= c < g.shape[1] and g.data[r, c] == OCCUPIED:
             return clear_disk(g, pose[0], pose[1], self.pcfg.robot_radius)
         return g
+
+    def _on_free_cell(self, pose) -> bool:
+        g = self.frontier_map
+        assert g is not None, "searched before the first map"
+        r, c = g.world_to_cell(pose[0], pose[1])
+        return 0 <= r < g.shape[0] and 0 <= c < g.shape[1] and g.data[r, c] == FREE
 
     def _keep_current(self, ranked: list[ScoredFrontier], scored: list[ScoredFrontier],
                       pose) -> list[ScoredFrontier]:

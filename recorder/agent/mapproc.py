@@ -75,10 +75,13 @@ def inflate(occupied: np.ndarray, radius_cells: float) -> np.ndarray:
     return cv2.dilate(occ, k, borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
 
 
-def clear_disk(grid: OccupancyGrid, x: float, y: float, radius: float) -> OccupancyGrid:
-    """Copy of ``grid`` with occupied cells within ``radius`` of (x, y) set free.
+def clear_disk(grid: OccupancyGrid, x: float, y: float, radius: float,
+               unknown: bool = False) -> OccupancyGrid:
+    """Copy of ``grid`` with occupied cells within ``radius`` of (x, y) set free (and the
+    unknown ones too, with ``unknown``).
 
-    The robot's own footprint cannot be an obstacle; SLAM noise sometimes puts one there.
+    The robot's own footprint cannot be an obstacle, and it is where the robot stands; SLAM
+    noise sometimes puts an obstacle there, and the floor under the camera is never seen.
     """
     out = grid.copy()
     h, w = out.shape
@@ -91,6 +94,7 @@ def clear_disk(grid: OccupancyGrid, x: float, y: float, radius: float) -> Occupa
     cy = out.origin[1] + (rs + 0.5) * out.resolution
     inside = (cx - x) ** 2 + (cy - y) ** 2 <= radius * radius
     sel = out.data[rs, cs]
-    sel[inside & (sel == OCCUPIED)] = FREE
+    clear = (sel == OCCUPIED) | (sel == UNKNOWN) if unknown else sel == OCCUPIED
+    sel[inside & clear] = FREE
     out.data[rs, cs] = sel
     return out

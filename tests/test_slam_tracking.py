@@ -595,7 +595,7 @@ def test_a_wall_at_the_end_of_a_corridor_constrains_motion_along_it_only_within_
     assert constraint_along(depth, SLAM_CAMERA, T_bc, 7.0, (1.0, 0.0)) < 0.01
 
 
-@pytest.mark.parametrize("overrides,holds", [([], False), (["Odom/PlanarFallback=0.01"], True)])
+@pytest.mark.parametrize("overrides,holds", [(["Odom/PlanarFallback=0"], False), ([], True)])
 def test_a_turn_in_place_past_one_plain_wall_keeps_track_with_the_planar_fallback(overrides, holds):
     """bench31/01's look-around (SLAM, every variant, 4.1 s): facing one plain wall 0.6-1.7 m away,
     all nine registrations tried came back unsolved (one plane, no texture: a singular 6-DoF

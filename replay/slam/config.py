@@ -103,7 +103,7 @@ class SlamConfig:
                                                    "constrain the keyframe's unconstrained direction (a wall "
                                                    "in range at the end of a corridor)",
                                                    key="Odom/DegenerateStepConstraint", range=(0.0, 1.0))
-    odom_planar_fallback: float = param(0.0, "where every registration failed, a point-to-plane step in the "
+    odom_planar_fallback: float = param(0.01, "where every registration failed, a point-to-plane step in the "
                                         "floor plane (x, y, yaw) with a prior of this weight toward the motion "
                                         "guess (per correspondence, 1/m²) is the last try before a loss: one "
                                         "plain wall fixes the heading and the distance to it, the prior the "

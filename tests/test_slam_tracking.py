@@ -221,12 +221,13 @@ def test_a_heading_broken_by_a_reset_is_repaired_by_a_loop_found_by_appearance(w
     assert errors[True][2] >= 1 and errors[True][1] < 3.0 and errors[True][0] < 0.1
 
 
-@pytest.mark.parametrize("prior,features", [(True, False), (False, True), (False, False)])
-def test_turning_in_front_of_a_plain_wall_is_tracked_with_the_degenerate_motion_prior(prior, features):
+@pytest.mark.parametrize("prior,features,planar", [(True, False, False), (False, True, False),
+                                                    (False, False, True), (False, False, False)])
+def test_turning_in_front_of_a_plain_wall_is_tracked_with_the_degenerate_motion_prior(prior, features, planar):
     # bench31/07 starts 0.5 m from a plain wall: every surface in view is that wall, so the
     # registration slides along it; only the motion guess says the robot did not.  The
     # frame-to-frame feature odometry (Odom/FeatureFallback, with Odom/FeatureCheck) holds the
-    # turn too.
+    # turn too, and so does the planar fallback alone (Odom/PlanarFallback, on by default).
     from recorder.sim.suites import load_scene
 
     spec = load_scene("bench31/07")
@@ -234,15 +235,16 @@ def test_turning_in_front_of_a_plain_wall_is_tracked_with_the_degenerate_motion_
         w.set_pose(*spec.start)
         slam = Slam(apply_overrides(SlamConfig(), [f"Odom/DegenerateMotionPrior={str(prior).lower()}",
                                                    f"Odom/FeatureFallback={str(features).lower()}",
-                                                   f"Odom/FeatureCheck={str(features).lower()}"]),
+                                                   f"Odom/FeatureCheck={str(features).lower()}",
+                                                   f"Odom/PlanarFallback={0.01 if planar else 0}"]),
                     SLAM_CAMERA)
         start, outs = _run(w, slam, [Action.LEFT] * 30 + [None])
         lost = sum(o.tracking == Tracking.LOST for o in outs)
-        if prior or features:
+        if prior or features or planar:
             dist, dyaw = _error(w, start, outs[-1])
-            assert lost == 0 and dyaw < 2.0 and dist < (0.05 if prior else 0.1)
+            assert lost == 0 and dyaw < 2.0 and dist < (0.1 if features else 0.05)
         else:
-            assert lost > 20   # what they are for: without either the whole turn is lost
+            assert lost > 20   # what they are for: without any of them the whole turn is lost
 
 
 def test_turning_back_and_forth_at_a_slanted_plain_wall_is_tracked_by_the_last_resort_strategy():
@@ -370,7 +372,9 @@ def test_a_wrong_loop_by_appearance_is_not_closed_until_successive_views_agree(m
 
 
 @pytest.mark.parametrize("overrides,holds", [([], True), (["Odom/Holonomic=false", "Odom/FeatureArc=false"], True),
-                                              (["Odom/FeatureArc=false", "Odom/FeatureCheck=false"], False)])
+                                              (["Odom/FeatureArc=false", "Odom/FeatureCheck=false"], True),
+                                              (["Odom/FeatureArc=false", "Odom/FeatureCheck=false",
+                                                "Odom/PlanarFallback=0"], False)])
 def test_a_turn_in_a_corridor_keeps_its_heading_when_steps_must_be_arcs(overrides, holds):
     """bench31/23, 43.8 s into a recorded session: driving down a corridor, then a 90° turn in
     place.  On the turn's first frames the dense registration trades the turn for a sideways
@@ -378,7 +382,9 @@ def test_a_turn_in_a_corridor_keeps_its_heading_when_steps_must_be_arcs(override
     frame-to-frame features hold the turn when solved along the arc of a differential drive
     (Odom/FeatureArc, the default), as does Odom/Holonomic false; a free (x, y, yaw) solve
     trades the turn for a sideways step too, and the heading breaks (with Odom/FeatureCheck
-    off: on, the corners check the turn's first frames, and it never gets so far)."""
+    off: on, the corners check the turn's first frames, and it never gets so far), unless the
+    planar fallback (Odom/PlanarFallback, on by default) places the frames every other method
+    lost."""
     from recorder.sim.suites import load_scene
 
     with World(load_scene("bench31/23"), CAMERA) as w:

@@ -109,10 +109,13 @@ def test_the_large_flat_benchmark_records_again_a_cached_log_of_another_configur
     def record(argv, **kw):
         calls.append(list(argv))
         return subprocess.CompletedProcess(argv, 0, "", "")
-    monkeypatch.setattr(bsl.subprocess, "run", record)
     for name, extra in (("same", []), ("other", ["planner.clearance=0.08"])):
         jobs = make_jobs([scene], ["orient"], 1, duration=2.0, overrides=[*bsl.RECORDING_OVERRIDES, *extra])
         assert run_sweep(jobs, tmp_path / name, progress=False).count("done") == 1
+    # only the benchmark's own re-recording is faked, after the real sweeps above (subprocess.run
+    # is one function: patched before them, the sweep's revision check read a fake git, and the
+    # test passed only when an earlier test had cached the real revision)
+    monkeypatch.setattr(bsl.subprocess, "run", record)
     cache = tmp_path / "cache"
     cache.mkdir()
     cached = cache / f"bench31-19_{bsl.RECORDING_NAME}.mcap"

@@ -227,19 +227,8 @@ class Explorer:
         """Frontier re-evaluation (1 Hz): rank frontiers, pick the goal, plan to it."""
         self._next_eval = t + 1.0 / self.cfg.planner_frequency
         assert self.frontier_map is not None, "evaluated before the first map"
-        cells = find_frontiers(self._search_map(pose), pose[:2], 0.0)
+        cells = self._search_frontiers(pose)
         sized = [f for f in cells if f.size >= self.cfg.min_frontier_size - 1e-9]
-        if not sized and not self._on_free_cell(pose):
-            # the robot's cell is unknown (or was occupied) and the search from the nearest free
-            # cell found no frontier of the minimum size: that cell can be a pocket walled in by
-            # map noise round the robot (bench31/27, SLAM, base and bump, seed 0, at e14a1ba:
-            # ended ``fragmented`` at 179 s, 74 %, from a one-cell pocket in a ring of noise,
-            # with 5 frontiers reachable round it).  The footprint is where the robot stands:
-            # searched again with it free
-            g = self.frontier_map
-            cells = find_frontiers(clear_disk(g, pose[0], pose[1], self.pcfg.robot_radius, unknown=True),
-                                   pose[:2], 0.0)
-            sized = [f for f in cells if f.size >= self.cfg.min_frontier_size - 1e-9]
         found = [f for f in sized if not self._blacklisted(f.centroid)]
         if self.cfg.preferred_frontier_size > self.cfg.min_frontier_size:
             # the long frontiers first: chasing every short gap round furniture while a corridor
@@ -270,26 +259,28 @@ class Explorer:
                     return
         self._stall(found, t)
 
-    def _search_map(self, pose) -> OccupancyGrid:
-        """The map frontiers are searched on: the frontier map, with the robot's footprint cleared
-        of obstacles when SLAM put one on the robot's own cell, as planning does ("start in
-        obstacle").  The search starts from the robot's cell, or from the nearest free cell when
-        the robot's is not free (explore_lite's ``nearestCell``); with an obstacle drawn over the
-        robot, the nearest free cell can be a pocket of one cell walled in by that noise, and the
-        search from it finds no frontier at all: bench31/31 (SLAM, orient, seed 2) ended
-        ``explored`` at 46 % at 116 s with 15 frontiers reachable round it."""
+    def _search_frontiers(self, pose) -> list[Frontier]:
+        """Frontiers of the frontier map reachable from the robot.  The search starts from the
+        robot's cell, or from the nearest free cell when the robot's is not free (explore_lite's
+        ``nearestCell``), and with map noise round the robot that cell can be a pocket walled in
+        by it, from which the search finds nothing; so the footprint is where the robot stands:
+        - an obstacle on the robot's own cell is cleared from the footprint before the search, as
+          planning does ("start in obstacle"): bench31/31 (SLAM, orient, seed 2) ended ``explored``
+          at 46 % at 116 s with 15 frontiers reachable round a one-cell pocket inside it;
+        - a robot off a free cell whose search leaves no frontier of the minimum size is searched
+          again with the footprint free, obstacles and unknown alike: bench31/27 (SLAM, base and
+          bump, seed 0, at e14a1ba) ended ``fragmented`` at 179 s, 74 %, its cell unknown inside a
+          ring of noise, the pocket one free cell, 5 frontiers reachable round it.
+        Otherwise the map is searched as it is."""
         g = self.frontier_map
         assert g is not None, "searched before the first map"
         r, c = g.world_to_cell(pose[0], pose[1])
-        if 0 <= r < g.shape[0] and 0 <= c < g.shape[1] and g.data[r, c] == OCCUPIED:
-            return clear_disk(g, pose[0], pose[1], self.pcfg.robot_radius)
-        return g
-
-    def _on_free_cell(self, pose) -> bool:
-        g = self.frontier_map
-        assert g is not None, "searched before the first map"
-        r, c = g.world_to_cell(pose[0], pose[1])
-        return 0 <= r < g.shape[0] and 0 <= c < g.shape[1] and g.data[r, c] == FREE
+        cell = int(g.data[r, c]) if 0 <= r < g.shape[0] and 0 <= c < g.shape[1] else None
+        radius = self.pcfg.robot_radius
+        cells = find_frontiers(clear_disk(g, pose[0], pose[1], radius) if cell == OCCUPIED else g, pose[:2], 0.0)
+        if cell != FREE and all(f.size < self.cfg.min_frontier_size - 1e-9 for f in cells):
+            cells = find_frontiers(clear_disk(g, pose[0], pose[1], radius, unknown=True), pose[:2], 0.0)
+        return cells
 
     def _keep_current(self, ranked: list[ScoredFrontier], scored: list[ScoredFrontier],
                       pose) -> list[ScoredFrontier]:

@@ -340,7 +340,8 @@ def test_a_registration_does_not_depend_on_where_its_images_lie_in_memory(record
     assert len(results) == 1
 
 
-def test_a_wrong_loop_by_appearance_is_not_closed_until_successive_views_agree(monkeypatch):
+@pytest.mark.parametrize("reverse", ["each", "first"])
+def test_a_wrong_loop_by_appearance_is_not_closed_until_successive_views_agree(monkeypatch, reverse):
     """bench31/08's scripted loop (tools/bench_slam.py): 38 s in, a view of the loop's far side
     matches a look-around keyframe near the start so well that PnP, the dense registration both
     ways and the graph check all pass, and closing it alone pulls the estimate 0.6 m off.  No
@@ -359,7 +360,8 @@ def test_a_wrong_loop_by_appearance_is_not_closed_until_successive_views_agree(m
     T0 = np.linalg.inv(se2_to_matrix(*spec.start))
     worst, loops = {}, {}
     for k in (1, 2):
-        cfg = apply_overrides(SlamConfig(), ["RGBD/LoopByAppearance=true", f"RGBD/LoopConsistency={k}"])
+        cfg = apply_overrides(SlamConfig(), ["RGBD/LoopByAppearance=true", f"RGBD/LoopConsistency={k}",
+                                             f"RGBD/LoopConsistencyReverse={reverse}"])
         slam = Slam(cfg, SLAM_CAMERA)
         errs = []
         for i, (rgb, depth) in enumerate(frames):
@@ -451,6 +453,61 @@ def test_corners_on_depth_outlines_are_left_out_of_the_frame_to_frame_motion():
         assert all(s is not None for s in steps)
         turn[edge] = abs(sum(math.degrees(matrix_to_se2(s)[2]) for s in steps))
     assert turn[0.0] > 5.0 and turn[0.1] < 0.5 * turn[0.0]
+
+
+@pytest.mark.parametrize("reverse", ["each", "first"])
+def test_a_later_view_s_loop_that_agrees_closes_a_confirmed_one_without_its_own_reverse_check(reverse):
+    """bench31/27 (the large-flat benchmark's log, 173.9 s): a view back near the start matches two
+    old keyframes 0.11 m from it, both confirmed by the reverse registration; the next views'
+    loops agree with them, but their reverse registrations fit 0.644, 0.585 and 0.394 (RGBD/MinFitness
+    0.65), so RGBD/LoopConsistency never saw two views and the loop stayed open to the end.  With
+    RGBD/LoopConsistencyReverse ``first`` the later view's agreeing loop closes it; a loop without
+    the reverse check never starts one, nor joins one it disagrees with."""
+    from replay.slam.graph import Edge, PoseGraph
+    from replay.slam.odometry import Registration
+
+    slam = Slam(apply_overrides(SlamConfig(), [f"RGBD/LoopConsistencyReverse={reverse}"]), SLAM_CAMERA)
+    graph = PoseGraph()
+    step = se2_to_matrix(1.0, 0.0, 0.0)
+    drift = se2_to_matrix(1.0, 0.0, math.radians(2.0))   # odometry turned 2° a step the robot did not
+    pose = np.eye(4)
+    graph.add_node(pose)
+    for k in range(6):
+        pose = pose @ drift
+        graph.add_node(pose)
+        graph.add_edge(Edge(k, k + 1, drift, 0.05, math.radians(5.0), False))
+    slam.memory.graph = graph
+    loops = slam.loops
+    true = [np.eye(4)]
+    for _ in range(6):
+        true.append(true[-1] @ step)
+
+    def loop(old, new, yaw_off=0.0):   # the measured loop: the truth (or another place)
+        T = np.linalg.inv(true[old]) @ true[new] @ se2_to_matrix(0.0, 0.0, math.radians(yaw_off))
+        return Registration(T, 0.9, 0.0, 0.0, True)
+
+    class View:
+        def __init__(self, i):
+            self.id = i
+
+    def detect(new, old, confirmed, yaw_off=0.0):
+        loops._round += 1
+        if not confirmed and reverse == "each":
+            return False                       # detect() never asks: the reverse check failed
+        return loops._consistent(View(new), old, loop(old, new, yaw_off), confirmed)
+
+    assert not detect(4, 0, confirmed=False)        # unconfirmed, nothing pending: not a start
+    assert loops._hypotheses == []
+    assert not detect(5, 0, confirmed=True)         # confirmed: pending, one view so far
+    assert not detect(6, 1, confirmed=False, yaw_off=30.0)   # disagrees: joins nothing
+    closed = detect(6, 1, confirmed=False)          # the next view agrees, its reverse check failed
+    assert closed == (reverse == "first")
+    if closed:
+        assert loops.n_loop_closures == 2
+        # the newest view's 12° of drift taken out
+        assert abs(math.degrees(wrap_angle(matrix_to_se2(slam.graph.poses[6])[2]))) < 1.0
+    else:
+        assert loops.n_loop_closures == 0 and len(slam.graph.edges) == 6
 
 
 @pytest.mark.parametrize("wrong_deg", [90.0, 178.0])
@@ -619,3 +676,23 @@ def test_a_turn_in_place_past_one_plain_wall_keeps_track_with_the_planar_fallbac
         assert not lost and dyaw < 2.0 and dist < 0.05
     else:
         assert lost
+
+
+def test_a_local_keyframe_that_slides_along_a_plain_wall_is_not_taken_for_the_robot_s_motion():
+    """bench31/19, oracle-driven (the large-flat benchmark's log), 107-116 s: driving toward a
+    plain wall at a slant and turning before it.  With one plane in view the registration
+    against the reference fails, and the local keyframes' registrations slid along the wall
+    (3.9, 2.6 and 9.4 cm per frame at 2.5 cm); the 9.4 cm step was taken, the planar fallback's
+    prior then started from it, and the frame was lost for 41 s.  A local keyframe's
+    registration must be a step the robot can make (Odom/MaxSpeed), as every other is."""
+    from recorder.sim.suites import load_scene
+
+    commands = "F" * 33 + "L" + "F" * 14 + "LFFFFRRFFFR" + "F" * 11 + "RF" + "R" * 11 + "FFLLFFFR"
+    actions = {"F": Action.FORWARD, "L": Action.LEFT, "R": Action.RIGHT}
+    with World(load_scene("bench31/19"), CAMERA) as w:
+        assert w.set_pose(1.8538, 6.4297, math.radians(67.01))
+        slam = Slam(SlamConfig(), SLAM_CAMERA)
+        start, outs = _run(w, slam, [actions[c] for c in commands] + [None])
+        dist, dyaw = _error(w, start, outs[-1])
+    assert [o.tracking for o in outs].count(Tracking.LOST) == 0
+    assert dyaw < 2.0 and dist < 0.1

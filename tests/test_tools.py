@@ -120,9 +120,12 @@ def test_the_large_flat_benchmark_records_again_a_cached_log_of_another_configur
     cache.mkdir()
     cached = cache / f"bench31-19_{bsl.RECORDING_NAME}.mcap"
     shutil.copy(tmp_path / "same" / jobs[0].name, cached)
-    assert bsl.cached_log(cache, scene) == cached and calls == []
+    assert bsl.cached_log(cache, scene) == (cached, []) and calls == []
     shutil.copy(tmp_path / "other" / jobs[0].name, cached)
-    assert bsl.cached_log(cache, scene) == cached
+    # --keep-logs: replayed as it is, and the result lists the keys it differs in
+    assert bsl.cached_log(cache, scene, keep=True) == (cached, ["planner.clearance"]) and calls == []
+    assert "replayed as it is" in capsys.readouterr().err
+    assert bsl.cached_log(cache, scene) == (cached, [])
     assert len(calls) == 1 and "--force" in calls[0] and str(cached) in calls[0]
     assert "another configuration (planner.clearance)" in capsys.readouterr().err
     cached.unlink()   # a missing log is recorded, as before

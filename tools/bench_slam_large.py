@@ -2,7 +2,9 @@
 
 Logs: one 240 s ``orient`` session per large flat (bench31 members over 60 m²), recorded once
 with a fixed configuration, :func:`recording_args`, and cached in ``datasets/slam_large/`` (ignored
-by git; a missing or torn log, or one recorded with another configuration, is recorded again).
+by git; a missing or torn log, or one recorded with another configuration, is recorded again,
+unless ``--keep-logs``, which replays it as it is and lists the keys under ``stale_config``: a
+new SLAM parameter compared on the same logs).
 They are recorded with oracle localisation: the robot drives on its true pose, so the
 trajectory explores the whole flat and does not depend on the SLAM under test (which only the
 replay runs), and the map those poses build from the logged depth is the area the trajectory
@@ -16,7 +18,7 @@ was explored), over-coverage (SLAM-known cells outside the ground truth's known 
 of it), loss events, and ms per frame of the whole step and of its odometry call; then the mean
 and the worst flat.
 
-Usage: python tools/bench_slam_large.py [--json] [--scenes 19,27] [--cache DIR] [--set Grid/CellSize=0.1]
+Usage: python tools/bench_slam_large.py [--json] [--scenes 19,27] [--cache DIR] [--set Grid/CellSize=0.1] [--keep-logs]
 """
 
 from __future__ import annotations
@@ -66,13 +68,19 @@ def large_scenes(wanted: str | None) -> list[str]:
     return [r.id for r in refs]
 
 
-def cached_log(cache: Path, scene: str) -> Path:
+def cached_log(cache: Path, scene: str, keep: bool = False) -> tuple[Path, list[str]]:
     """The recorded session of ``scene``, recorded now if the cache lacks it, holds a torn one, or
     holds one recorded with another configuration than this code records (a default changed
-    since: its trajectory and its true-pose map, the IoU's reference, are another experiment's)."""
+    since: its trajectory and its true-pose map, the IoU's reference, are another experiment's),
+    unless ``keep``: then such a log is replayed as it is.  Returns (log, the configuration keys
+    it was recorded with otherwise)."""
     from recorder.sweep import config_differs
     path = cache / f"{scene.replace('/', '-')}_{RECORDING_NAME}.mcap"
     stale = config_differs(path, recording_job(scene))
+    if stale and keep:
+        print(f"{path.name} was recorded with another configuration ({', '.join(sorted(stale)[:4])}"
+              f"{' ...' if len(stale) > 4 else ''}): replayed as it is (--keep-logs)", file=sys.stderr, flush=True)
+        return path, sorted(stale)
     if stale:
         print(f"{path.name} was recorded with another configuration ({', '.join(sorted(stale)[:4])}"
               f"{' ...' if len(stale) > 4 else ''}): recording it again", file=sys.stderr, flush=True)
@@ -83,7 +91,7 @@ def cached_log(cache: Path, scene: str) -> Path:
                                          "-o", str(path), "--force", "-q"), capture_output=True, text=True)
         if r.returncode != 0:
             raise SystemExit(f"bench_slam_large: recording {scene} failed: {r.stderr.strip().splitlines()[-1:]}")
-    return path
+    return path, []
 
 
 def _final(path: Path, topic: str):
@@ -140,12 +148,17 @@ def main() -> int:
     ap.add_argument("--cache", default=str(CACHE), help=f"where the recorded logs are kept (default {CACHE})")
     ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
                     help="SLAM parameter override for the replay (RTAB-Map names)")
+    ap.add_argument("--keep-logs", action="store_true",
+                    help="replay cached logs recorded with another configuration as they are, not "
+                         "recorded again (to compare a new parameter on the same logs); the "
+                         "configuration keys they differ in are listed under stale_config")
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     cache = Path(args.cache)
-    rows = []
+    rows, stale = [], set()
     for scene in large_scenes(args.scenes):
-        log = cached_log(cache, scene)
+        log, differs = cached_log(cache, scene, args.keep_logs)
+        stale.update(differs)
         derived = cache / "derived" / (log.stem + ".slam.mcap")
         derived.parent.mkdir(parents=True, exist_ok=True)
         r = bench_flat(scene, log, derived, list(args.set))
@@ -169,6 +182,8 @@ def main() -> int:
         "step_ms_160": round(step, 2), "step_over_odom_160": round(step / odom, 3) if odom > 0 else math.nan,
         "worst": worst["scene"], "flats": rows,
     }
+    if stale:
+        summary["stale_config"] = sorted(stale)
     print(f"mean over {len(rows)} flats: ATE {summary['ate_rmse_m_mean']:.3f} m, map IoU "
           f"{summary['map_iou_mean']:.3f}; worst: ATE {summary['ate_rmse_m_max']:.3f} m ({worst['scene']}), "
           f"heading error {summary['yaw_err_deg_max']:.1f}°, map IoU {summary['map_iou_min']:.3f}, over-coverage "

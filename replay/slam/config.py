@@ -125,8 +125,9 @@ class SlamConfig:
     odom_local_keyframes: int = param(4, "when a frame does not track against its reference keyframe, "
                                       "register it against up to this many other keyframes within "
                                       "RGBD/LocalRadius of the predicted pose (nearest first) before "
-                                      "declaring a loss: RGBD/MinFitness, and within Odom/MaxTranslation "
-                                      "and Odom/MaxRotation of the prediction (0 = off)",
+                                      "declaring a loss: RGBD/MinFitness, within Odom/MaxTranslation "
+                                      "and Odom/MaxRotation of the prediction, and a step the robot can "
+                                      "make (Odom/MaxSpeed, Odom/MaxTurnRate) (0 = off)",
                                       key="Odom/LocalKeyframes", range=(0, 100))
     odom_feature_fallback: bool = param(True, "when no dense estimate of a frame is plausible (nor "
                                         "Odom/LocalKeyframes), estimate its motion from the previous "
@@ -250,6 +251,12 @@ class SlamConfig:
     loop_consistency_rotation: float = param(5.0, "agreement of two appearance loops' map corrections in "
                                              "heading (deg)", key="RGBD/LoopConsistencyRotation",
                                              range=(0.0, 180.0))
+    loop_consistency_reverse: str = param("first", "RGBD/LoopConsistency's reverse registration (the old "
+                                          "keyframe's view against the new one must give the inverse "
+                                          "transform): asked of each appearance loop (each), or only of "
+                                          "the first of those it joins (first): a later view's loop that "
+                                          "agrees with a pending confirmed one closes it without its own",
+                                          key="RGBD/LoopConsistencyReverse", choices=("each", "first"))
     loop_switches_relocalisation: bool = param(True, "appearance loops confirmed by RGBD/LoopConsistency "
                                                "(2 or more) that the graph cannot hold may switch off "
                                                "one relocalisation between their ends (of the newest "

@@ -97,16 +97,21 @@ class LoopCloser:
             if reg is None:
                 continue
             dt, dr = delta_between(pnp, reg.T)   # the images and the geometry must agree
-            if dt <= 0.3 and dr <= math.radians(10.0) and self._confirmed(new, kid, reg) and \
-                    self._consistent(new, kid, reg):
+            if dt > 0.3 or dr > math.radians(10.0):
+                continue
+            confirmed = self._confirmed(new, kid, reg)
+            if (confirmed or c.loop_consistency_reverse == "first") and \
+                    self._consistent(new, kid, reg, confirmed):
                 return True
         return False
 
-    def _consistent(self, new: Keyframe, kid: int, reg: Registration) -> bool:
+    def _consistent(self, new: Keyframe, kid: int, reg: Registration, confirmed: bool = True) -> bool:
         """RGBD/LoopConsistency: close the appearance loop ``kid`` → ``new`` with the recent ones
         whose map corrections agree with it, once there are enough of them; else keep it pending.
         A similar-looking place elsewhere matches one view; the place itself goes on matching,
-        each view moving the map the same way.  True when closed."""
+        each view moving the map the same way.  A loop the reverse registration did not confirm
+        (RGBD/LoopConsistencyReverse ``first``) only joins pending ones: it is never the first.
+        True when closed."""
         c = self.cfg
         P = self.memory.graph.poses
         hyp = _LoopHypothesis(self._round, new.id, kid, reg, P[kid] @ reg.T @ np.linalg.inv(P[new.id]))
@@ -118,6 +123,8 @@ class LoopCloser:
             dt, dr = delta_between(h.correction @ P[new.id], hyp.correction @ P[new.id])
             if dt <= c.loop_consistency_translation and dr <= math.radians(c.loop_consistency_rotation):
                 agree.append(h)
+        if not confirmed and not agree:
+            return False
         if len({h.round for h in agree}) + 1 < c.loop_consistency:
             self._hypotheses = recent + [hyp]
             return False

@@ -441,8 +441,12 @@ class Tracker:
             reg = mem.verify(cur, mem[kid], guess)
             if reg is None:
                 continue
-            dt, dr = delta_between(predicted, mem.pose(kid) @ reg.T)
-            if dt <= c.odom_max_translation and dr <= math.radians(c.odom_max_rotation):
+            pose = mem.pose(kid) @ reg.T
+            dt, dr = delta_between(predicted, pose)
+            # and a step the robot can make: facing a plain wall the registration slides along it
+            # (bench31/19, oracle-driven, 111.5-111.8 s: 3.9, 2.6, 9.4 cm per frame at 2.5)
+            if dt <= c.odom_max_translation and dr <= math.radians(c.odom_max_rotation) and \
+                    self._within_limits(*delta_between(self.pose, pose)):
                 return kid, reg
         return None
 

@@ -77,13 +77,13 @@ def cached_log(cache: Path, scene: str, keep: bool = False) -> tuple[Path, list[
     from recorder.sweep import config_differs
     path = cache / f"{scene.replace('/', '-')}_{RECORDING_NAME}.mcap"
     stale = config_differs(path, recording_job(scene))
-    if stale and keep:
-        print(f"{path.name} was recorded with another configuration ({', '.join(sorted(stale)[:4])}"
-              f"{' ...' if len(stale) > 4 else ''}): replayed as it is (--keep-logs)", file=sys.stderr, flush=True)
-        return path, sorted(stale)
     if stale:
-        print(f"{path.name} was recorded with another configuration ({', '.join(sorted(stale)[:4])}"
-              f"{' ...' if len(stale) > 4 else ''}): recording it again", file=sys.stderr, flush=True)
+        what = f"{path.name} was recorded with another configuration ({', '.join(sorted(stale)[:4])}" \
+               f"{' ...' if len(stale) > 4 else ''})"
+        print(f"{what}: {'replayed as it is (--keep-logs)' if keep else 'recording it again'}",
+              file=sys.stderr, flush=True)
+        if keep:
+            return path, sorted(stale)
     if stale is None or stale:
         cache.mkdir(parents=True, exist_ok=True)
         print(f"recording {scene} ({RECORDING_NAME}) into {path} ...", file=sys.stderr, flush=True)

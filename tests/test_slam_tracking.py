@@ -492,8 +492,6 @@ def test_a_later_view_s_loop_that_agrees_closes_a_confirmed_one_without_its_own_
 
     def detect(new, old, confirmed, yaw_off=0.0):
         loops._round += 1
-        if not confirmed and reverse == "each":
-            return False                       # detect() never asks: the reverse check failed
         return loops._consistent(View(new), old, loop(old, new, yaw_off), confirmed)
 
     assert not detect(4, 0, confirmed=False)        # unconfirmed, nothing pending: not a start

@@ -99,20 +99,20 @@ class LoopCloser:
             dt, dr = delta_between(pnp, reg.T)   # the images and the geometry must agree
             if dt > 0.3 or dr > math.radians(10.0):
                 continue
-            confirmed = self._confirmed(new, kid, reg)
-            if (confirmed or c.loop_consistency_reverse == "first") and \
-                    self._consistent(new, kid, reg, confirmed):
+            if self._consistent(new, kid, reg, self._confirmed(new, kid, reg)):
                 return True
         return False
 
-    def _consistent(self, new: Keyframe, kid: int, reg: Registration, confirmed: bool = True) -> bool:
+    def _consistent(self, new: Keyframe, kid: int, reg: Registration, confirmed: bool) -> bool:
         """RGBD/LoopConsistency: close the appearance loop ``kid`` → ``new`` with the recent ones
         whose map corrections agree with it, once there are enough of them; else keep it pending.
         A similar-looking place elsewhere matches one view; the place itself goes on matching,
-        each view moving the map the same way.  A loop the reverse registration did not confirm
-        (RGBD/LoopConsistencyReverse ``first``) only joins pending ones: it is never the first.
-        True when closed."""
+        each view moving the map the same way.  A loop the reverse registration did not
+        ``confirmed`` is refused (RGBD/LoopConsistencyReverse ``each``), or only joins pending
+        ones and is never the first (``first``).  True when closed."""
         c = self.cfg
+        if not confirmed and c.loop_consistency_reverse == "each":
+            return False
         P = self.memory.graph.poses
         hyp = _LoopHypothesis(self._round, new.id, kid, reg, P[kid] @ reg.T @ np.linalg.inv(P[new.id]))
         recent = [h for h in self._hypotheses if self._round - h.round <= c.loop_consistency]

@@ -131,3 +131,17 @@ def test_the_large_flat_benchmark_records_again_a_cached_log_of_another_configur
     cached.unlink()   # a missing log is recorded, as before
     bsl.cached_log(cache, scene)
     assert len(calls) == 2
+
+
+def test_a_kept_log_of_the_large_flat_benchmark_replays_today_s_slam_defaults():
+    # --keep-logs replays a log recorded with other SLAM values; the SLAM under test must still be
+    # this code's defaults (then --set), or one flat of the table runs another configuration
+    import bench_slam_large as bsl
+    from replay.config import apply_overrides
+    from replay.slam.config import SlamConfig
+
+    other = apply_overrides(SlamConfig(), ["RGBD/LoopConsistencyReverse=each", "Odom/Iterations=[5, 5]",
+                                           "Odom/PlanarFallback=0"])
+    keys = ["slam.RGBD/LoopConsistencyReverse", "slam.Odom/Iterations", "slam.Odom/PlanarFallback",
+            "planner.clearance", "slam.No/SuchKey"]
+    assert apply_overrides(other, bsl.current_slam(keys)) == SlamConfig()

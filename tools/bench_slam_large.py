@@ -3,8 +3,9 @@
 Logs: one 240 s ``orient`` session per large flat (bench31 members over 60 m²), recorded once
 with a fixed configuration, :func:`recording_args`, and cached in ``datasets/slam_large/`` (ignored
 by git; a missing or torn log, or one recorded with another configuration, is recorded again,
-unless ``--keep-logs``, which replays it as it is and lists the keys under ``stale_config``: a
-new SLAM parameter compared on the same logs).
+unless ``--keep-logs``, which replays it as it is, with this code's SLAM defaults for the SLAM keys
+it was recorded with otherwise, and lists the keys under ``stale_config``: a new SLAM parameter
+compared on the same logs).
 They are recorded with oracle localisation: the robot drives on its true pose, so the
 trajectory explores the whole flat and does not depend on the SLAM under test (which only the
 replay runs), and the map those poses build from the logged depth is the area the trajectory
@@ -94,6 +95,22 @@ def cached_log(cache: Path, scene: str, keep: bool = False) -> tuple[Path, list[
     return path, []
 
 
+def current_slam(keys: list[str]) -> list[str]:
+    """``KEY=VALUE`` overrides that set the SLAM keys among ``keys`` (``slam.Odom/...``) to this
+    code's defaults (TOML values); keys this code does not have are left out."""
+    import json
+
+    from replay.config import to_dict
+    from replay.slam.config import SlamConfig
+    defaults = to_dict(SlamConfig())
+    out = []
+    for k in keys:
+        name = k.removeprefix("slam.")
+        if k.startswith("slam.") and name in defaults:
+            out.append(f"{name}={json.dumps(defaults[name])}")
+    return out
+
+
 def _final(path: Path, topic: str):
     from replay.log import LogReader
     last = None
@@ -150,8 +167,9 @@ def main() -> int:
                     help="SLAM parameter override for the replay (RTAB-Map names)")
     ap.add_argument("--keep-logs", action="store_true",
                     help="replay cached logs recorded with another configuration as they are, not "
-                         "recorded again (to compare a new parameter on the same logs); the "
-                         "configuration keys they differ in are listed under stale_config")
+                         "recorded again (to compare a new parameter on the same logs), with this "
+                         "code's SLAM defaults for the SLAM keys they differ in; the keys are "
+                         "listed under stale_config")
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     cache = Path(args.cache)
@@ -159,9 +177,12 @@ def main() -> int:
     for scene in large_scenes(args.scenes):
         log, differs = cached_log(cache, scene, args.keep_logs)
         stale.update(differs)
+        # a kept log replays the SLAM under test, as a current one does: today's defaults for the
+        # SLAM keys it was recorded with otherwise, then --set
+        overrides = [*current_slam(differs), *args.set]
         derived = cache / "derived" / (log.stem + ".slam.mcap")
         derived.parent.mkdir(parents=True, exist_ok=True)
-        r = bench_flat(scene, log, derived, list(args.set))
+        r = bench_flat(scene, log, derived, overrides)
         rows.append(r)
         print(f"{scene}: ATE {r['ate_rmse_m']:.3f} m, heading error max {r['yaw_err_deg_max']:.1f}° "
               f"(RMSE {r['yaw_err_deg_rmse']:.1f}°), map IoU {r['map_iou']:.3f}, over-coverage "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -12,6 +13,7 @@ from recorder.agent.bump import BumpDetector
 from recorder.agent.config import FollowerConfig, PlannerConfig
 from recorder.agent.explorer import Explorer
 from recorder.agent.follower import PathFollower
+from recorder.agent.mapproc import clear_trail, remove_specks
 from recorder.config import variant_explore
 from replay.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from replay.geometry import wrap_angle
@@ -369,6 +371,85 @@ def test_frontiers_still_unreachable_after_the_recovery_are_blacklisted_and_end_
     assert ex.finished and ex.end_reason == "walled_off"
     assert ex.blacklist and set(ex.blacklist_why) == {"walled_off"}
     assert 14.0 <= t <= 16.0                   # the 12 s turn, stall_timeout (2 s), one evaluation
+
+
+@pytest.mark.parametrize("noise_recovery", [True, False])
+def test_a_speck_of_map_noise_splitting_a_doorway_is_left_out_by_the_last_recovery(noise_recovery):
+    # SLAM drew a wall end 2 x 2 cells into the middle of a 0.8 m doorway: two 0.35 m gaps,
+    # neither wide enough for the body, and the refresh turn does not clear it
+    d = doorway_map(16).data.copy()
+    d[29:31, 40:42] = OCCUPIED
+    g = OccupancyGrid(d, 0.05, (0.0, 0.0))
+    cfg = dataclasses.replace(variant_explore("base"), noise_recovery=noise_recovery)
+    ex = Explorer(cfg, PlannerConfig(), FollowerConfig(look_around=False), TURN)
+    pose = (1.7, 1.5, 0.0)
+    ex.step(g, pose, True, 0.0)
+    assert not ex.plan.ok and ex.mode == "refresh"
+    t = 0.0
+    while t < 20.0 and not ex.finished and not ex.plan.ok:
+        t = round(t + DT, 6)
+        ex.step(g, pose, True, t)
+    assert 14.0 <= t <= 16.0                   # the 12 s turn, stall_timeout (2 s), one evaluation
+    if noise_recovery:
+        # through the doorway, past the speck: the SLAM map itself is not changed
+        assert ex.plan.ok and not ex.finished and ex.blacklist == [] and ex.goal[0] > 2.1
+        assert any(x > 2.1 for x, _ in ex.path) and g.data[29, 40] == OCCUPIED
+    else:
+        assert ex.finished and ex.end_reason == "walled_off"
+
+
+@pytest.mark.parametrize("noise_recovery", [True, False])
+def test_a_doorway_the_robot_came_through_and_slam_drew_shut_is_reopened_by_its_trail(noise_recovery):
+    # the robot drove from the right room through the doorway into the left one; then SLAM drew
+    # a wall across most of the doorway (the wall twice, a few degrees apart) with a 0.1 m gap:
+    # the frontier search gets through, the body does not
+    cfg = dataclasses.replace(variant_explore("base"), noise_recovery=noise_recovery)
+    ex = Explorer(cfg, PlannerConfig(), FollowerConfig(look_around=False), TURN)
+    open_map = doorway_map(16)
+    t = 0.0
+    for i in range(16):                        # the way in, x 3.0 -> 1.5 m along y = 1.5 m
+        ex.step(open_map, (3.0 - 0.1 * i, 1.5, math.pi), True, t)
+        t = round(t + DT, 6)
+    d = open_map.data.copy()
+    d[22:36, 39:41] = OCCUPIED                 # 28 cells: a wall, not a speck
+    shut = OccupancyGrid(d, 0.05, (0.0, 0.0))
+    pose = (1.5, 1.5, math.pi)
+    ex.step(shut, pose, True, t)
+    while t < 40.0 and not ex.finished and not (ex.plan.ok and ex.goal[0] > 2.1):
+        t = round(t + DT, 6)
+        ex.step(shut, pose, True, t)
+    if noise_recovery:
+        assert ex.plan.ok and not ex.finished and ex.blacklist == []
+        assert any(x > 2.1 for x, _ in ex.path) and shut.data[30, 39] == OCCUPIED
+    else:
+        assert ex.finished and ex.end_reason == "walled_off"
+
+
+def test_clear_trail_frees_obstacles_within_the_radius_of_the_trail_only():
+    d = np.full((20, 40), FREE, np.int8)
+    d[:, 20] = OCCUPIED                        # a wall across at x = 1.0-1.05 m
+    d[3, 5] = UNKNOWN
+    g = OccupancyGrid(d, 0.05, (0.0, 0.0))
+    out = clear_trail(g, [(0.5, 0.5), (0.8, 0.5), (1.1, 0.5), (5.0, 5.0)], 0.25)
+    rows = np.nonzero(out.data[:, 20] == FREE)[0]
+    # (1.1, 0.5) lies in cell (10, 22); cells (r, 20) with centres within 0.25 m of its centre
+    assert rows.tolist() == list(range(6, 15))
+    assert out.data[3, 5] == UNKNOWN and (g.data == d).all()
+
+
+def test_remove_specks_frees_small_obstacle_groups_only():
+    d = np.full((20, 20), FREE, np.int8)
+    d[0, :] = OCCUPIED                          # a wall
+    d[5:7, 5:7] = OCCUPIED                      # 4 cells: a speck
+    d[10, 10:15] = OCCUPIED                     # 5 cells: kept
+    d[15, 3] = d[16, 4] = OCCUPIED              # diagonal neighbours: one group of 2
+    d[18, 18] = UNKNOWN
+    g = OccupancyGrid(d, 0.05, (0.0, 0.0))
+    out = remove_specks(g, 4)
+    assert (out.data[0] == OCCUPIED).all() and (out.data[10, 10:15] == OCCUPIED).all()
+    assert (out.data[5:7, 5:7] == FREE).all() and out.data[15, 3] == out.data[16, 4] == FREE
+    assert out.data[18, 18] == UNKNOWN and (g.data == d).all()
+    assert (remove_specks(g, 0).data == d).all()
 
 
 def doorway_map(width_cells: int) -> OccupancyGrid:

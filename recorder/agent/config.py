@@ -35,6 +35,14 @@ class ExploreConfig:
     planner_frequency: float = param(1.0, "frontier re-evaluation rate (Hz)", range=(0.01, 100.0))
     stall_timeout: float = param(2.0, "after the recovery turn, frontiers still unreachable this long (s) "
                                  "are blacklisted", range=(0.0, None))
+    noise_recovery: bool = param(True, "the last recovery, after the refresh turn and the forgotten bump "
+                                 "marks: plan once more on the SLAM map with the robot's own trail "
+                                 "(its SLAM poses, within robot_radius + one cell) and obstacle specks "
+                                 "(speck_cells) set free, kept until that goal is reached")
+    speck_cells: int = param(4, "noise_recovery: 8-connected groups of at most this many occupied cells "
+                             "are left out (0: none)", range=(0, 100))
+    trail_step: float = param(0.1, "noise_recovery: the trail keeps a SLAM pose each time the robot has "
+                              "moved this far (m)", range=(0.01, 10.0))
     progress_timeout: float = param(30.0, "blacklist a goal after this long without progress (s)",
                                     range=(0.1, None))
     progress_min: float = param(0.1, "progress: the planned path to the goal got this much shorter than "

@@ -16,7 +16,7 @@ from recorder.agent.bump import BumpDetector
 from recorder.agent.config import ExploreConfig, FollowerConfig, PlannerConfig
 from recorder.agent.follower import PathFollower
 from recorder.agent.frontiers import Frontier, find_frontiers, frontier_cost, frontier_gain, with_unknown_area
-from recorder.agent.mapproc import clear_disk, expand, stamp_occupied
+from recorder.agent.mapproc import clear_disk, clear_trail, expand, remove_specks, stamp_occupied
 from recorder.agent.planner import Plan, PlanningMap, make_planner
 from recorder.agent.tour import tour_lengths
 from replay.grid import FREE, OCCUPIED, OccupancyGrid
@@ -60,7 +60,8 @@ class Explorer:
     minimum size left, each blacklisted after ``progress_timeout`` without progress, or
     reached while it stood),
     ``walled_off`` (left, and unreachable after the recovery: forgotten bump marks, the
-    tighter clearance bands, a 360° turn to refresh the map; map noise or a real wall).
+    tighter clearance bands, a 360° turn to refresh the map, the robot's trail and the map's
+    specks set free; map noise or a real wall).
     """
 
     def __init__(self, explore: ExploreConfig | None = None, planner: PlannerConfig | None = None,
@@ -94,6 +95,8 @@ class Explorer:
         self._progress: list[list] = []
         self._recovery_end: float | None = None   # when the recovery turn ended (stall clock)
         self._recovered = False                   # a recovery ran since a goal was last reachable
+        self._without_noise = False               # the last recovery: a band without map noise
+        self._trail: list[tuple[float, float]] = []  # SLAM poses every trail_step while tracking
         self._tour: dict[int, float] = {}          # id(frontier) -> its tour term, this evaluation
 
     @property
@@ -119,6 +122,9 @@ class Explorer:
         Returns:
             The action for the next control interval.
         """
+        if tracking_ok and (not self._trail or
+                            math.dist(self._trail[-1], pose[:2]) >= self.cfg.trail_step - 1e-9):
+            self._trail.append((float(pose[0]), float(pose[1])))
         dirty = False
         if self.cfg.bump:
             dirty = self.bump.expire(t)
@@ -143,6 +149,9 @@ class Explorer:
                 # still until its progress clock ran out (20-36 % of some oracle sessions)
                 self._add_blacklist(self.goal, "reached")
             self.goal, self.path = None, []
+            if self._without_noise:   # the goal the noise-free band led to is reached
+                self._without_noise = False
+                self._rebuild()
         self._last_action = action
         return action
 
@@ -157,6 +166,12 @@ class Explorer:
         self.frontier_map = g if self.cfg.frontier_map == "slam" else m
         # planning bands, widest first; the tighter ones are built only when a goal needs them
         self._bands = self._band_list(m, g)
+        if self._without_noise:
+            clean = clear_trail(remove_specks(self._raw, self.cfg.speck_cells), self._trail,
+                                self.pcfg.robot_radius + self._raw.resolution)
+            if self.cfg.bump and self.bump.marks:
+                clean = stamp_occupied(clean, self.bump.marks)
+            self._bands.append((clean, self.pcfg.robot_radius))
         self._pmaps = [None] * len(self._bands)
 
     def _band_list(self, pmap: OccupancyGrid, stamped: OccupancyGrid) -> list[tuple[OccupancyGrid, float]]:
@@ -309,7 +324,12 @@ class Explorer:
         what is still unreachable ``stall_timeout`` after all that is blacklisted, as
         explore_lite blacklists the goals move_base gave up on after its recoveries.  Marks
         were forgotten at once before; a real low obstacle the robot had just found was then
-        pushed against again (bench31/03 orient, 30 s)."""
+        pushed against again (bench31/03 orient, 30 s).  Last (``noise_recovery``), planning is
+        tried once more with a band on the SLAM map with the robot's own trail and obstacle
+        specks set free, kept until the goal it finds is reached: in bench31/31 (orient, seed 0,
+        08436c4) a wall drawn twice, a few degrees apart, narrowed the doorway the robot had
+        come in by to 0.22 m, and it stood through two refresh turns (a hit outweighs ten free
+        views, ``Grid/OccupiedRatio``) and ended the session ``walled_off`` at 50 %."""
         self.goal, self.path, self.plan = None, [], Plan.none("no frontier reachable")
         if not self._recovered:
             self._recovered = True
@@ -328,9 +348,17 @@ class Explorer:
             self._rebuild()
             self._next_eval = -math.inf
             return
+        if self.cfg.noise_recovery and not self._without_noise:
+            self._without_noise = True
+            self._rebuild()
+            self._next_eval = -math.inf
+            return
         for f in found:
             self._add_blacklist(f.centroid, "walled_off")
         self._recovered = False
+        if self._without_noise:
+            self._without_noise = False
+            self._rebuild()
         self._next_eval = -math.inf
 
     def _finish(self, reason: str) -> None:

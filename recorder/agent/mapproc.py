@@ -28,6 +28,40 @@ def stamp_occupied(grid: OccupancyGrid, points: Iterable[tuple[float, float]]) -
     return out
 
 
+def remove_specks(grid: OccupancyGrid, max_cells: int) -> OccupancyGrid:
+    """Copy of ``grid`` with every 8-connected group of occupied cells of at most ``max_cells``
+    cells set free: the few cells a wall end or a frame drawn a few centimetres off leaves in a
+    doorway.  Nothing in the generated flats is that small (furniture and low obstacles are at
+    least 0.2 m across, 16 cells of 0.05 m)."""
+    out = grid.copy()
+    if max_cells <= 0:
+        return out
+    occ = (grid.data == OCCUPIED).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(occ, connectivity=8)
+    small = np.zeros(n, bool)
+    small[1:] = stats[1:, cv2.CC_STAT_AREA] <= max_cells
+    out.data[small[labels]] = FREE
+    return out
+
+
+def clear_trail(grid: OccupancyGrid, points: Iterable[tuple[float, float]], radius: float) -> OccupancyGrid:
+    """Copy of ``grid`` with the occupied cells whose centre lies within ``radius`` of the
+    centre of a cell holding one of the world ``points`` set free: where the robot's body has
+    been was free.  Points outside the grid are ignored."""
+    out = grid.copy()
+    h, w = out.shape
+    mark = np.zeros((h, w), np.uint8)
+    for x, y in points:
+        r, c = out.world_to_cell(x, y)
+        if 0 <= r < h and 0 <= c < w:
+            mark[r, c] = 1
+    if not mark.any():
+        return out
+    near = inflate(mark, radius / out.resolution)
+    out.data[near & (out.data == OCCUPIED)] = FREE
+    return out
+
+
 def max_pool(grid: OccupancyGrid, factor: int = 2) -> OccupancyGrid:
     """Downsample by ``factor`` keeping the "largest" cell, order unknown < free < occupied.
 

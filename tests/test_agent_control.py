@@ -174,6 +174,31 @@ def test_two_near_equal_routes_that_flip_with_each_tick_forward_do_not_turn_it_b
     assert f.step(0.1, (0.025, 0, 0), True, [(0.025, 0), (0.5, 0.03), (1.0, 0.0), (2.0, 0.0)]) == Action.FORWARD
 
 
+@pytest.mark.parametrize("limit", [4, 0])
+def test_a_turn_in_place_that_keeps_reversing_keeps_its_direction_after_the_limit(limit):
+    # whatever sends it (here two goals 60° left and 60° right, swapped every tick: the cause
+    # the explorer's hysteresis settles), a turn that reverses tick after tick keeps its way
+    # after reversal_limit reversals, until the robot faces its target
+    f = PathFollower(FollowerConfig(look_around=False, reversal_limit=limit), TURN)
+    x, y, yaw = 0.0, 0.0, 0.0
+    left, right = (math.cos(1.05), math.sin(1.05)), (math.cos(-1.05), math.sin(-1.05))
+    acts = []
+    for k in range(200):
+        goal = left if k % 2 == 0 else right
+        a = f.step(k * DT, (x, y, yaw), True, [(x, y), goal])
+        acts.append(a)
+        if a in (Action.LEFT, Action.RIGHT):
+            yaw = wrap_angle(yaw + TURN * DT * (1 if a == Action.LEFT else -1))
+    runs, run = [], 0
+    for a, b in zip(acts, acts[1:]):
+        run = run + 1 if {a, b} == {Action.LEFT, Action.RIGHT} else 0
+        runs.append(run)
+    if limit:
+        assert max(runs) == limit - 1 and Action.FORWARD in acts
+    else:
+        assert max(runs) == len(acts) - 1      # left, right, left... to the end
+
+
 def test_a_turn_that_lost_tracking_is_taken_the_other_way_round_from_the_same_place():
     # bench31/29, SLAM, seed 0, 127-239 s: turning right toward a goal behind it, SLAM lost track
     # facing one view (heading -62°), relocalised partway through the recovery's left turn, and

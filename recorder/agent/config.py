@@ -108,3 +108,7 @@ class FollowerConfig:
     relapse_limit: int = param(5, "tracking lost again within 1 s of coming back this many times in a row: "
                                "the recovery then runs to its end before the path is followed again "
                                "(0: never)", range=(0, None))
+    reversal_limit: int = param(4, "a turn in place about to reverse (left after right or right after left, "
+                                "tick after tick) for this many times in a row keeps its direction "
+                                "instead, until the robot faces its target or has no path (0: never)",
+                                range=(0, None))

@@ -88,11 +88,15 @@ class PathFollower:
         self._relapses = 0
         self._full_until: float | None = None  # a recovery that runs to its end, until then
         self._last_t: float | None = None
+        # turn reversals tick after tick, and the direction kept once they reach the limit
+        self._reversals = 0
+        self._kept_turn: Action | None = None
 
     def refresh(self, t: float) -> None:
         """Start a 360° turn in place at ``t`` (move_base's rotate recovery)."""
         self._refresh_until = t + 2.0 * math.pi / self.turn_rate
         self._turn_to, self._facing = None, False
+        self._reversals, self._kept_turn = 0, None
         if self.mode == "follow":
             self.mode = "refresh"
 
@@ -129,6 +133,7 @@ class PathFollower:
                 self._relapses += 1
             self._lost, self._back_at = True, None
             self._turn_to, self._facing = None, False
+            self._reversals, self._kept_turn = 0, None
             starting = self.mode != "recovery"
             self._last_action = self._recover(t)
             if starting and 0 < self.cfg.relapse_limit <= self._relapses:
@@ -247,6 +252,7 @@ class PathFollower:
         self.arrived = False
         if not path:
             self._turn_to, self._facing = None, False
+            self._reversals, self._kept_turn = 0, None
             return Action.STAY
         x, y, yaw = pose
         tol = self.cfg.waypoint_tolerance
@@ -272,6 +278,7 @@ class PathFollower:
                 target = ahead[0]
         if target is None:
             self._turn_to, self._facing = None, False
+            self._reversals, self._kept_turn = 0, None
             self.arrived = True
             return Action.STAY
         lock = self._turn_to
@@ -287,10 +294,33 @@ class PathFollower:
         err = wrap_angle(math.atan2(target[1] - y, target[0] - x) - yaw)
         if abs(err) < math.radians(self.cfg.heading_tolerance_deg):
             self._facing = True
+            self._reversals, self._kept_turn = 0, None
             return Action.FORWARD
         if abs(err) >= math.pi / 4.0:
             self._facing = False  # a new turn toward it, not a correction on the way
-        return self._turn_way(x, y, yaw, err)
+        return self._keep_turning(self._turn_way(x, y, yaw, err))
+
+    def _keep_turning(self, turn: Action) -> Action:
+        """``turn``, unless it would be the ``reversal_limit``-th reversal of the turn in place
+        in a row (left after right or right after left, tick after tick): then the direction
+        the turn had is kept until the robot faces its target (or has no path).  Each rule above settles one cause of a left-right alternation, and another
+        cause alternates all the same: bench31/25 (SLAM, orient, seed 0, at 08436c4) turned
+        left and right on the spot from 224.0 s to the end, 159 reversals: the pose SLAM gave at
+        each of the two headings sent it to the other (the lost-turn memory's 0.5 m circle and
+        arc went in and out with 3 cm of position jump).  With the direction kept the robot
+        sweeps on to the target's heading (360° at most), so the alternation is bounded, not
+        merely rarer."""
+        last = self._last_action
+        if self._kept_turn is not None:
+            return self._kept_turn
+        if self.mode == "follow" and {last, turn} == {Action.LEFT, Action.RIGHT}:
+            self._reversals += 1
+            if 0 < self.cfg.reversal_limit <= self._reversals:
+                self._kept_turn = last
+                return last
+        else:
+            self._reversals = 0
+        return turn
 
     def _turn_way(self, x: float, y: float, yaw: float, err: float) -> Action:
         """The short way round, unless it sweeps a heading at which tracking was lost during a

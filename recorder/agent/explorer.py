@@ -157,8 +157,9 @@ class Explorer:
 
     # -- pieces --------------------------------------------------------------------
     def _rebuild(self) -> None:
-        g = self._raw
-        assert g is not None, "rebuilt before the first map"
+        raw = self._raw
+        assert raw is not None, "rebuilt before the first map"
+        g = raw
         if self.cfg.bump and self.bump.marks:
             g = stamp_occupied(g, self.bump.marks)
         self._stamped = g
@@ -167,8 +168,8 @@ class Explorer:
         # planning bands, widest first; the tighter ones are built only when a goal needs them
         self._bands = self._band_list(m, g)
         if self._without_noise:
-            clean = clear_trail(remove_specks(self._raw, self.cfg.speck_cells), self._trail,
-                                self.pcfg.robot_radius + self._raw.resolution)
+            clean = clear_trail(remove_specks(raw, self.cfg.speck_cells), self._trail,
+                                self.pcfg.robot_radius + raw.resolution)
             if self.cfg.bump and self.bump.marks:
                 clean = stamp_occupied(clean, self.bump.marks)
             self._bands.append((clean, self.pcfg.robot_radius))

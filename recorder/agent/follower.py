@@ -303,11 +303,12 @@ class PathFollower:
     def _keep_turning(self, turn: Action) -> Action:
         """``turn``, unless it would be the ``reversal_limit``-th reversal of the turn in place
         in a row (left after right or right after left, tick after tick): then the direction
-        the turn had is kept until the robot faces its target (or has no path).  Each rule above settles one cause of a left-right alternation, and another
-        cause alternates all the same: bench31/25 (SLAM, orient, seed 0, at 08436c4) turned
-        left and right on the spot from 224.0 s to the end, 159 reversals: the pose SLAM gave at
-        each of the two headings sent it to the other (the lost-turn memory's 0.5 m circle and
-        arc went in and out with 3 cm of position jump).  With the direction kept the robot
+        the turn had is kept until the robot faces its target (or has no path).  Each rule
+        above settles one cause of a left-right alternation, and another cause alternates all
+        the same: bench31/25 (SLAM, orient, seed 0, at 08436c4) turned left and right on the
+        spot from 224.0 s to the end, 159 reversals: the pose SLAM gave at each of the two
+        headings sent it to the other (the lost-turn memory's 0.5 m circle and arc went in and
+        out with 3 cm of position jump).  With the direction kept the robot
         sweeps on to the target's heading (360° at most), so the alternation is bounded, not
         merely rarer."""
         last = self._last_action

@@ -122,7 +122,7 @@ class Explorer:
         Returns:
             The action for the next control interval.
         """
-        if tracking_ok and (not self._trail or
+        if self.cfg.noise_recovery and tracking_ok and (not self._trail or
                             math.dist(self._trail[-1], pose[:2]) >= self.cfg.trail_step - 1e-9):
             self._trail.append((float(pose[0]), float(pose[1])))
         dirty = False
@@ -149,9 +149,7 @@ class Explorer:
                 # still until its progress clock ran out (20-36 % of some oracle sessions)
                 self._add_blacklist(self.goal, "reached")
             self.goal, self.path = None, []
-            if self._without_noise:   # the goal the noise-free band led to is reached
-                self._without_noise = False
-                self._rebuild()
+            self._end_noise_band()   # the goal the noise-free band led to is reached
         self._last_action = action
         return action
 
@@ -159,10 +157,7 @@ class Explorer:
     def _rebuild(self) -> None:
         raw = self._raw
         assert raw is not None, "rebuilt before the first map"
-        g = raw
-        if self.cfg.bump and self.bump.marks:
-            g = stamp_occupied(g, self.bump.marks)
-        self._stamped = g
+        self._stamped = g = self._stamp(raw)
         self.map = m = expand(g) if self.cfg.expand else g
         self.frontier_map = g if self.cfg.frontier_map == "slam" else m
         # planning bands, widest first; the tighter ones are built only when a goal needs them
@@ -170,10 +165,18 @@ class Explorer:
         if self._without_noise:
             clean = clear_trail(remove_specks(raw, self.cfg.speck_cells), self._trail,
                                 self.pcfg.robot_radius + raw.resolution)
-            if self.cfg.bump and self.bump.marks:
-                clean = stamp_occupied(clean, self.bump.marks)
-            self._bands.append((clean, self.pcfg.robot_radius))
+            self._bands.append((self._stamp(clean), self.pcfg.robot_radius))
         self._pmaps = [None] * len(self._bands)
+
+    def _stamp(self, grid: OccupancyGrid) -> OccupancyGrid:
+        """``grid`` with the bump marks stamped occupied (itself without marks)."""
+        return stamp_occupied(grid, self.bump.marks) if self.cfg.bump and self.bump.marks else grid
+
+    def _end_noise_band(self) -> None:
+        """Drop the last recovery's noise-free band, where it is on."""
+        if self._without_noise:
+            self._without_noise = False
+            self._rebuild()
 
     def _band_list(self, pmap: OccupancyGrid, stamped: OccupancyGrid) -> list[tuple[OccupancyGrid, float]]:
         """(map, inflation) of each planning band, tried in this order: the post-processed map
@@ -357,9 +360,7 @@ class Explorer:
         for f in found:
             self._add_blacklist(f.centroid, "walled_off")
         self._recovered = False
-        if self._without_noise:
-            self._without_noise = False
-            self._rebuild()
+        self._end_noise_band()
         self._next_eval = -math.inf
 
     def _finish(self, reason: str) -> None:

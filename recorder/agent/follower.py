@@ -95,8 +95,7 @@ class PathFollower:
     def refresh(self, t: float) -> None:
         """Start a 360° turn in place at ``t`` (move_base's rotate recovery)."""
         self._refresh_until = t + 2.0 * math.pi / self.turn_rate
-        self._turn_to, self._facing = None, False
-        self._reversals, self._kept_turn = 0, None
+        self._drop_turn()
         if self.mode == "follow":
             self.mode = "refresh"
 
@@ -105,6 +104,11 @@ class PathFollower:
         self._refresh_until = None
         if self.mode == "refresh":
             self.mode = "follow"
+
+    def _drop_turn(self) -> None:
+        """Forget the turn in place under way: its target, its heading reached, its reversals."""
+        self._turn_to, self._facing = None, False
+        self._reversals, self._kept_turn = 0, None
 
     @property
     def refreshing(self) -> bool:
@@ -132,8 +136,7 @@ class PathFollower:
             if not self._lost and self._back_at is not None and t - self._back_at < _RELAPSE_S - _EPS:
                 self._relapses += 1
             self._lost, self._back_at = True, None
-            self._turn_to, self._facing = None, False
-            self._reversals, self._kept_turn = 0, None
+            self._drop_turn()
             starting = self.mode != "recovery"
             self._last_action = self._recover(t)
             if starting and 0 < self.cfg.relapse_limit <= self._relapses:
@@ -251,8 +254,7 @@ class PathFollower:
         """
         self.arrived = False
         if not path:
-            self._turn_to, self._facing = None, False
-            self._reversals, self._kept_turn = 0, None
+            self._drop_turn()
             return Action.STAY
         x, y, yaw = pose
         tol = self.cfg.waypoint_tolerance
@@ -277,8 +279,7 @@ class PathFollower:
             if ahead:
                 target = ahead[0]
         if target is None:
-            self._turn_to, self._facing = None, False
-            self._reversals, self._kept_turn = 0, None
+            self._drop_turn()
             self.arrived = True
             return Action.STAY
         lock = self._turn_to
@@ -308,9 +309,8 @@ class PathFollower:
         the same: bench31/25 (SLAM, orient, seed 0, at 08436c4) turned left and right on the
         spot from 224.0 s to the end, 159 reversals: the pose SLAM gave at each of the two
         headings sent it to the other (the lost-turn memory's 0.5 m circle and arc went in and
-        out with 3 cm of position jump).  With the direction kept the robot
-        sweeps on to the target's heading (360° at most), so the alternation is bounded, not
-        merely rarer."""
+        out with 3 cm of position jump).  With the direction kept the robot sweeps on to the
+        target's heading (360° at most), so the alternation is bounded, not merely rarer."""
         last = self._last_action
         if self._kept_turn is not None:
             return self._kept_turn

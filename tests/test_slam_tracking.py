@@ -694,3 +694,46 @@ def test_a_local_keyframe_that_slides_along_a_plain_wall_is_not_taken_for_the_ro
         dist, dyaw = _error(w, start, outs[-1])
     assert [o.tracking for o in outs].count(Tracking.LOST) == 0
     assert dyaw < 2.0 and dist < 0.1
+
+
+GUESS_CORNERS = ["Odom/GuessCorners=true", "Odom/FeatureCheckPhotometric=true"]
+
+
+@pytest.mark.parametrize("overrides,holds", [([], False), (GUESS_CORNERS[:1], False), (GUESS_CORNERS, True)])
+def test_turns_and_steps_that_alternate_tick_by_tick_keep_the_heading_from_the_corners_guess(overrides, holds):
+    """bench31/28, the large-flat benchmark's log (oracle-driven, orient, seed 0), 143-168.5 s: the
+    robot drives to a doorway and through it, turning between steps, turns in place in a room's
+    corner and goes on through the next door, its action changing from one tick to the next.
+
+    The dense registration starts from the constant-velocity guess, 3° off wherever a turn follows
+    a step or a step a turn, and from there point-to-plane slides 5-14 cm sideways and keeps part
+    of the wrong turn, each frame under the feature check's 2° (12° of heading lost by 167 s in
+    the replay, benchmark heading error 19°).  Started from the motion of the corners tracked
+    from the previous frame (Odom/GuessCorners) it settles on the true step; but in the room's
+    corner, papered with a fine repeated pattern, the corners lock one period off (0.8° for a
+    3° step) where the dense registration gets 3.0° from any start, and the feature check took
+    the corners: 2.2° lost a frame on two frames.  Odom/FeatureCheckPhotometric keeps the dense
+    estimate there, where the view agrees better with the keyframe."""
+    from recorder.sim.suites import load_scene
+
+    commands = ("F" * 10 + "LLFFFRRRR" + "F" * 6 + "RF" + "F" * 11 + "RFR" + "F" * 9 + "RRR" + "F" * 35 + "R"
+                + "F" * 16 + "R" + "F" * 5 + "R" * 19 + "L" * 85 + "FL" + "F" * 13 + "LFFF" + "L" * 11
+                + "FRRRFFFRFLLL")
+    actions = {"F": Action.FORWARD, "L": Action.LEFT, "R": Action.RIGHT}
+    with World(load_scene("bench31/28"), CAMERA) as w:
+        assert w.set_pose(14.4022, 6.4578, math.radians(-78.552))
+        slam = Slam(apply_overrides(SlamConfig(), overrides), SLAM_CAMERA)
+        start = w.pose
+        worst = 0.0
+        for k, a in enumerate([actions[c] for c in commands] + [None]):
+            rgb, depth = w.render()
+            out = slam.step(rgb, depth, k * DT_NS)
+            dist, dyaw = _error(w, start, out)
+            worst = max(worst, dyaw)
+            assert out.tracking != Tracking.LOST
+            if a is not None:
+                w.step(a)
+    if holds:
+        assert worst < 2.0 and dist < 0.05
+    else:
+        assert worst > 3.0

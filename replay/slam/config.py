@@ -112,6 +112,12 @@ class SlamConfig:
                                            "frame's is registered again from standing still (the motion "
                                            "changed); the better fit wins (1 = never)",
                                            key="Odom/GuessFitnessDrop", range=(0.0, 1.0))
+    odom_guess_corners: bool = param(False, "the dense registration starts from the frame-to-frame motion of the "
+                                     "corners tracked from the previous frame (Odom/FeatureCheckCorners, "
+                                     "Odom/FeatureCheckInliers) instead of the constant-velocity guess, where "
+                                     "they give one within Odom/MaxTranslation and Odom/MaxRotation of it: a "
+                                     "discrete-action robot's motion changes from one frame to the next",
+                                     key="Odom/GuessCorners")
     odom_guess_reverse: float = param(0.0, "such a frame is also registered from the last motion reversed "
                                       "when that motion turned at least this far (deg; a turn in place "
                                       "that may have changed direction); the better fit wins (0 = never; "
@@ -161,6 +167,12 @@ class SlamConfig:
     odom_feature_check_rotation: float = param(2.0, "Odom/FeatureCheck: largest difference (deg) between the "
                                                "dense and the corners' frame-to-frame turn",
                                                key="Odom/FeatureCheckRotation", range=(0.0, 180.0))
+    odom_feature_check_photometric: bool = param(False, "Odom/FeatureCheck takes the corners' motion over the "
+                                                 "dense estimate only where the view's grey values agree with "
+                                                 "the keyframe's at least as well there (normalised "
+                                                 "cross-correlation where the depths agree): corners on a fine "
+                                                 "repeated pattern can lock one period off",
+                                                 key="Odom/FeatureCheckPhotometric")
     odom_feature_check_turn: float = param(0.0, "Odom/FeatureCheck on a frame whose corners turned at least "
                                            "Odom/FeatureCheckRotation (a turn, not noise): largest difference "
                                            "(deg) between the dense and the corners' turn, at most "

@@ -184,8 +184,9 @@ class Slam:
         tracker = self.tracker
         tracker.begin(self._t_ns - prev_t_ns)
         cur = make_rgbd(rgb, depth)
-        gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY) if self.cfg.odom_feature_fallback or self.cfg.odom_feature_check \
-            else None
+        c = self.cfg
+        gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY) \
+            if c.odom_feature_fallback or c.odom_feature_check or c.odom_guess_corners else None
         depth_ok = bool(np.count_nonzero(depth) >= self.cfg.odom_min_depth_ratio * depth.size)
         fitness, rmse, is_kf = 0.0, 0.0, False
         if not self.memory.keyframes:
@@ -196,10 +197,10 @@ class Slam:
             else:
                 self._enter_lost()
         elif self._state != Tracking.LOST:
-            reg = tracker.track(cur, depth, depth_ok)
+            reg = tracker.track(cur, depth, depth_ok, gray)
             fitness, rmse = reg.fitness, reg.inlier_rmse
             if tracker.plausible(reg, tracker.guess()):
-                reg = tracker.check_features(cur, gray, reg)
+                reg = tracker.check_features(cur, gray, reg, rgb, depth)
                 fitness, rmse = reg.fitness, reg.inlier_rmse
                 tracker.accept(reg)
                 is_kf = self._maybe_keyframe(t_ns, cur, rgb, depth, reg)

@@ -19,6 +19,7 @@ from replay.slam.config import SlamConfig
 from replay.slam.flow import feature_motion
 from replay.slam.memory import Memory
 from replay.slam.odometry import PLANAR_ICP, Registration, constraint_along, weakest_direction
+from replay.slam.photometric import photometric_agreement
 
 _STRATEGIES = ("hybrid", "point_to_plane", "intensity")  # the odometry methods (Odom/Strategy)
 
@@ -77,6 +78,10 @@ class Tracker:
         # the frame in the reference keyframe by the corners' steps alone (Odom/FeatureCheckDrift);
         # None once a frame had no corner step, until the next keyframe
         self._chain: np.ndarray | None = None
+        # this frame's corner step, once computed (Odom/GuessCorners computes it before the dense
+        # registration, Odom/FeatureCheck reads it after): (frame count, step or None)
+        self._frame_step: tuple[int, np.ndarray | None] | None = None
+        self._frames = 0
         # the per-frame degeneracy check samples about 40 x 30 normals whatever the image size
         self._coarse_step = max(2, camera.width // 40)
 
@@ -88,6 +93,7 @@ class Tracker:
     def begin(self, period_ns: int) -> None:
         """A new frame, ``period_ns`` after the previous one."""
         self._period = max(period_ns, 0) * 1e-9
+        self._frames += 1
 
     def end(self, gray: np.ndarray | None, depth: np.ndarray, rgbd=None, tracked: bool = False) -> None:
         """The frame is done: it is the previous one for Odom/FeatureFallback, and, ``tracked``
@@ -151,11 +157,12 @@ class Tracker:
             fallback = "hybrid" if method != "hybrid" else "intensity"
         return method, fallback, lam, u
 
-    def track(self, cur, depth: np.ndarray, depth_ok: bool) -> Registration:
+    def track(self, cur, depth: np.ndarray, depth_ok: bool, gray: np.ndarray | None = None) -> Registration:
         """The frame registered against the reference keyframe (judge it with :meth:`plausible`)."""
         guess = self.guess()
         if not depth_ok:
             return Registration(guess, 0.0, 0.0, 0.0, False)
+        start = self._corner_start(gray, guess)
         kf = self.memory[self.ref]
         method, fallback = kf.method, kf.fallback
         if method == "point_to_plane" and fallback != "none":
@@ -172,7 +179,7 @@ class Tracker:
             tried.append(self.odom.register(cur, kf.rgbd, init, meth))
             return tried[-1]
 
-        reg = self._track_methods(register, guess, method, fallback)
+        reg = self._track_methods(register, guess, method, fallback, start)
         if kf.free_dir is not None and tried[0].solved and not self.plausible(reg, guess):
             # Odom/DegenerateMotionPrior: the keyframe's surfaces leave one direction of planar
             # motion unobserved (a plain wall ahead) and the estimate slid along it: there the
@@ -235,10 +242,39 @@ class Tracker:
         self._step_velocity = ff.T
         return _moved_along(reg, free_dir, d)
 
-    def _track_methods(self, register, guess: np.ndarray, method: str, fallback: str) -> Registration:
-        """The tracking registration: the method from the guess, from standing still and from the
-        last motion reversed (Odom/GuessReverse), the fallback."""
-        reg = register(guess, method)
+    def _corner_start(self, gray: np.ndarray | None, guess: np.ndarray) -> np.ndarray:
+        """Odom/GuessCorners: where the dense registration starts, the frame at the corners' step
+        from the previous one, or ``guess`` without such a step (or with one beyond
+        Odom/MaxTranslation and Odom/MaxRotation of the prediction, or the robot's limits)."""
+        c = self.cfg
+        if not c.odom_guess_corners:
+            return guess
+        step = self._step_of_frame(gray)
+        if step is None:
+            return guess
+        start = self.T_ref_cur @ step
+        dt, dr = self._deviation(Registration(start, 0.0, 0.0, 0.0, True), guess)
+        if dt > c.odom_max_translation or dr > math.radians(c.odom_max_rotation) or \
+                not self._within_limits(*planar_delta(step)):
+            return guess
+        return start
+
+    def _step_of_frame(self, gray: np.ndarray | None) -> np.ndarray | None:
+        """The corners' step of this frame (Odom/FeatureCheckCorners, Odom/FeatureCheckInliers),
+        computed once a frame."""
+        if self._frame_step is None or self._frame_step[0] != self._frames:
+            c = self.cfg
+            self._frame_step = (self._frames, self._corner_step(gray, c.odom_feature_check_corners,
+                                                                c.odom_feature_check_inliers))
+        return self._frame_step[1]
+
+    def _track_methods(self, register, guess: np.ndarray, method: str, fallback: str,
+                       start: np.ndarray | None = None) -> Registration:
+        """The tracking registration: the method from ``start`` (the guess, or the corners' step:
+        Odom/GuessCorners), from standing still and from the last motion reversed
+        (Odom/GuessReverse), the fallback."""
+        start = guess if start is None else start
+        reg = register(start, method)
         moving = not np.array_equal(self.velocity, np.eye(4))
         ok = self.plausible(reg, guess)
         if moving and (not ok or reg.fitness < self._last_fitness - self.cfg.odom_guess_fitness_drop):
@@ -263,7 +299,7 @@ class Tracker:
                     reg, ok = retry, True
         if fallback in ("none", method) or self.plausible(reg, guess, tight=True):
             return reg
-        alt = register(guess, fallback)
+        alt = register(start, fallback)
         if self.plausible(alt, guess, tight=True):
             return alt
         if not self.plausible(reg, guess):
@@ -320,15 +356,17 @@ class Tracker:
         return step_t <= 0.02 + c.odom_max_speed * self._period and \
             step_r <= math.radians(2.0 + c.odom_max_turn_rate * self._period)
 
-    def check_features(self, cur, gray: np.ndarray | None, reg: Registration) -> Registration:
+    def check_features(self, cur, gray: np.ndarray | None, reg: Registration, rgb: np.ndarray | None = None,
+                       depth: np.ndarray | None = None) -> Registration:
         """Odom/FeatureCheck: the plausible dense estimate ``reg``, or, where the corners tracked
         from the previous frame move differently, the dense registration from their motion, or
-        their motion itself."""
+        their motion itself (with Odom/FeatureCheckPhotometric, only where the view ``rgb``,
+        ``depth`` agrees with the keyframe's at least as well there as at the dense estimate)."""
         c = self.cfg
         if not c.odom_feature_check:
             return reg
         guess = self.guess()
-        step = self._corner_step(gray, c.odom_feature_check_corners, c.odom_feature_check_inliers)
+        step = self._step_of_frame(gray)
         self._chain = None if step is None or self._chain is None else self._chain @ step
         if step is None:
             return reg
@@ -352,8 +390,30 @@ class Tracker:
             if self.plausible(again, guess) and agrees(again):
                 reg = again
             else:
-                reg = self._corner_registration(step, guess) or reg
+                corners = self._corner_registration(step, guess)
+                if corners is not None and c.odom_feature_check_photometric and rgb is not None and \
+                        depth is not None and not self._agrees_as_well(corners, reg, rgb, depth, kf):
+                    # the dense registration from the corners' motion came back to its own, and the
+                    # view agrees better with the keyframe there: the corners are the ones astray
+                    corners = None
+                if corners is not None:
+                    self.n_feature_steps += 1
+                    reg = corners
         return self._check_drift(cur, reg, guess)
+
+    def _agrees_as_well(self, a: Registration, b: Registration, rgb: np.ndarray, depth: np.ndarray, kf) -> bool:
+        """The view agrees with keyframe ``kf`` photometrically at least as well at ``a`` as at
+        ``b`` (:func:`photometric_agreement`; either side too plain to tell: true).
+
+        A fine repeated wallpaper lets the corners' optical flow lock one period off: bench31/28
+        (the large-flat benchmark's log, oracle-driven), turning in place in a room's corner at
+        160 s, the corners measured 0.8° for a 3° step, the dense registration 3.0° from any
+        start; taking the corners lost 2.2° a frame on two frames."""
+        na, ka = photometric_agreement(rgb, depth, kf.rgb, kf.depth, self.camera, self.odom.T_bc, a.T)
+        nb, kb = photometric_agreement(rgb, depth, kf.rgb, kf.depth, self.camera, self.odom.T_bc, b.T)
+        if min(ka, kb) < 500 or na == 0.0 or nb == 0.0:
+            return True
+        return na >= nb
 
     def _check_drift(self, cur, reg: Registration, guess: np.ndarray) -> Registration:
         """Odom/FeatureCheckDrift: ``reg``, or, where its heading in the reference keyframe has
@@ -404,7 +464,6 @@ class Tracker:
         if dt > c.odom_max_translation or dr > math.radians(c.odom_max_rotation) or \
                 not self._within_limits(*planar_delta(step)):
             return None
-        self.n_feature_steps += 1
         return reg
 
     # -- before a loss -----------------------------------------------------------------------------
@@ -456,4 +515,7 @@ class Tracker:
         and the robot's limits: (reference keyframe, the frame's pose in it), or None."""
         step = self._corner_step(gray, self.cfg.vis_max_features, self.cfg.vis_min_inliers)
         reg = None if step is None else self._corner_registration(step, self.guess())
-        return None if reg is None else (self.ref, reg)
+        if reg is None:
+            return None
+        self.n_feature_steps += 1
+        return self.ref, reg

@@ -737,3 +737,29 @@ def test_turns_and_steps_that_alternate_tick_by_tick_keep_the_heading_from_the_c
         assert worst < 2.0 and dist < 0.05
     else:
         assert worst > 3.0
+
+
+@pytest.mark.parametrize("overrides,holds", [([], False), (["Odom/PlanarFallbackArc=true"], True)])
+def test_turning_in_place_at_a_plain_wall_does_not_slide_sideways_on_the_planar_fallback_s_prior(overrides, holds):
+    """bench31/19, orient, seed 0, closed loop (at f38ef5a, Odom/GuessCorners on), 106-113 s: the
+    robot drives up to a plain wall and turns left and right in front of it.  Every dense
+    registration fails there and Odom/PlanarFallback places the frames, with its prior on the slide
+    along the wall toward the constant-velocity guess; the first such frames came out 2.3 cm
+    sideways, the velocity learnt it, and each later frame slid 2.7 cm sideways while the robot
+    turned in place: 0.8 m in 3 s in the session, 1.4 m here.  With the prior on the last step
+    moved onto the arc of a differential drive (Odom/PlanarFallbackArc), the sideways part is not
+    carried on."""
+    from recorder.sim.suites import load_scene
+
+    commands = "FFFFLFRRRRRRFRFRFFFFFFFFFFFFRFLLLLLLRRRFLLLLRRRFRRRFLRRFFRRRRRRRRRFFRF"
+    actions = {"F": Action.FORWARD, "L": Action.LEFT, "R": Action.RIGHT}
+    with World(load_scene("bench31/19"), CAMERA) as w:
+        assert w.set_pose(2.253, 7.4455, math.radians(82.012))
+        slam = Slam(apply_overrides(SlamConfig(), overrides), SLAM_CAMERA)
+        start, outs = _run(w, slam, [actions[c] for c in commands] + [None])
+        dist, dyaw = _error(w, start, outs[-1])
+    assert all(o.tracking != Tracking.LOST for o in outs)
+    if holds:
+        assert dist < 0.05 and dyaw < 1.0
+    else:
+        assert dist > 0.5

@@ -108,6 +108,11 @@ class SlamConfig:
                                         "guess (per correspondence, 1/m²) is the last try before a loss: one "
                                         "plain wall fixes the heading and the distance to it, the prior the "
                                         "slide along it (0: off)", key="Odom/PlanarFallback", range=(0.0, 1.0))
+    odom_planar_fallback_arc: bool = param(False, "Odom/PlanarFallback's prior is the last frame-to-frame step "
+                                           "moved onto the arc of a differential drive (y = x tan(yaw / 2)), "
+                                           "not the constant-velocity guess: a sideways step learnt from "
+                                           "frames it placed is not carried on",
+                                           key="Odom/PlanarFallbackArc")
     odom_guess_fitness_drop: float = param(0.1, "a frame whose fitness falls this far below the previous "
                                            "frame's is registered again from standing still (the motion "
                                            "changed); the better fit wins (1 = never)",

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from replay.camera import PinholeCamera
-from replay.geometry import delta_between, matrix_to_se2, planar_delta
+from replay.geometry import delta_between, matrix_to_se2, planar_delta, se2_to_matrix
 from replay.slam.config import SlamConfig
 from replay.slam.flow import feature_motion
 from replay.slam.memory import Memory
@@ -29,6 +29,12 @@ def off_arc(step: np.ndarray) -> float:
     makes with its forward part and turn (Odom/Holonomic false)."""
     x, y, yaw = matrix_to_se2(step)
     return abs(y - x * math.tan(0.5 * yaw))
+
+
+def on_arc(step: np.ndarray) -> np.ndarray:
+    """A planar frame-to-frame step with its sideways part replaced by the arc's (y = x tan(yaw / 2))."""
+    x, _, yaw = matrix_to_se2(step)
+    return se2_to_matrix(x, x * math.tan(0.5 * yaw), yaw)
 
 
 def _offset_along(T: np.ndarray, ref: np.ndarray, u: tuple[float, float]) -> float:
@@ -475,7 +481,11 @@ class Tracker:
         the look-around, all nine tries unsolved), yet it fixes the heading and the distance to
         the wall, and the prior holds the slide along it."""
         guess = self.guess()
-        reg = self.odom.register(cur, self.memory[self.ref].rgbd, guess, PLANAR_ICP)
+        # Odom/PlanarFallbackArc: the prior holds the slide where the robot's last step would have
+        # taken it along its arc; a sideways part of that step (frames placed here before) is left
+        # out, or it is carried on from frame to frame
+        prior = self.T_ref_cur @ on_arc(self.velocity) if self.cfg.odom_planar_fallback_arc else guess
+        reg = self.odom.register(cur, self.memory[self.ref].rgbd, prior, PLANAR_ICP)
         return reg if self.plausible(reg, guess) else None
 
     def track_local(self, cur) -> tuple[int, Registration] | None:

@@ -27,9 +27,12 @@ class ConfigError(ValueError):
     """A configuration value or key is invalid; the message names the key."""
 
 
+_UNSET = object()
+
+
 def param(default: Any, doc: str = "", *, key: str | None = None,
           range: tuple[float | None, float | None] | None = None,
-          choices: Iterable[str] | None = None) -> Any:
+          choices: Iterable[str] | None = None, absent: Any = _UNSET) -> Any:
     """Declare a configuration field.
 
     Args:
@@ -38,6 +41,9 @@ def param(default: Any, doc: str = "", *, key: str | None = None,
         key: external name, if not the field name.
         range: inclusive bounds for numbers.
         choices: allowed values for strings.
+        absent: the value a recorded configuration that has the field's section but not the
+            field ran with (the code before the field existed), where that is not ``default``:
+            a default changed later must not change what replaying an older log does.
 
     Returns:
         A dataclass field.
@@ -49,6 +55,8 @@ def param(default: Any, doc: str = "", *, key: str | None = None,
         meta["range"] = range
     if choices is not None:
         meta["choices"] = tuple(choices)
+    if absent is not _UNSET:
+        meta["absent"] = absent
     if isinstance(default, list):
         return dataclasses.field(default_factory=functools.partial(list, default), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -117,13 +125,15 @@ def _coerce(path: str, tp: Any, value: Any, f: dataclasses.Field) -> Any:
     return value
 
 
-def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
+def from_dict(cls: type, data: dict[str, Any], prefix: str = "", recorded: bool = False) -> Any:
     """Build a configuration object from nested dicts, validating every key.
 
     Args:
         cls: the dataclass of the tree (or of one section).
         data: nested mapping, as ``tomllib`` returns; missing keys take defaults.
         prefix: dotted path of ``cls`` inside the whole tree, for messages.
+        recorded: ``data`` is what a log recorded: a missing key whose field declares an
+            ``absent`` value (:func:`param`) takes that, what the code that wrote the log ran.
 
     Returns:
         An instance of ``cls``.
@@ -143,9 +153,13 @@ def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
             raise ConfigError(f"unknown key {path!r}: {_suggest(k, list(by_key))}")
         tp = hints[f.name]
         if _is_section(tp):
-            kwargs[f.name] = from_dict(tp, v, prefix=f"{path}.")
+            kwargs[f.name] = from_dict(tp, v, prefix=f"{path}.", recorded=recorded)
         else:
             kwargs[f.name] = _coerce(path, tp, v, f)
+    if recorded:
+        for f in _fields(cls):
+            if f.name not in kwargs and "absent" in f.metadata:
+                kwargs[f.name] = f.metadata["absent"]
     return cls(**kwargs)
 
 

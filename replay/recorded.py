@@ -86,7 +86,9 @@ class RecordedConfig:
         Raises:
             ConfigError: a key of those sections this version does not know, or a bad value.
         """
-        sections = {name: from_dict(sec, tree.get(name, {}), prefix=f"{name}.") for name, sec in _SECTIONS.items()}
+        # a section the log recorded: its missing keys are ones the code that wrote it did not have
+        sections = {name: from_dict(sec, tree[name], prefix=f"{name}.", recorded=True) if name in tree
+                    else from_dict(sec, {}, prefix=f"{name}.") for name, sec in _SECTIONS.items()}
         return cls(tree=tree, **sections)
 
     @classmethod

@@ -176,3 +176,27 @@ def test_preset_changes_name_the_keys_set_away_from_the_variants_preset():
     # orient's own γ is its preset; the same value on base is a change
     assert preset_changes(make_config("orient", ["explore.orientation_scale=10"])) == []
     assert preset_changes(make_config("base", ["explore.orientation_scale=10"])) == ["explore.orientation_scale=10.0"]
+
+
+def test_a_key_a_log_did_not_record_replays_as_the_code_that_wrote_the_log_ran():
+    """An option whose default changes after logs were recorded without it: reading such a log's
+    recorded section (the key missing) gives what the log's own code ran, the declared ``absent``
+    value; a section that records the key, and a configuration a user writes without it, get what
+    they say and the default.  The three corner and arc options of SLAM declare theirs (off)."""
+    from dataclasses import dataclass
+
+    from replay.config import from_dict, param
+    from replay.recorded import RecordedConfig
+
+    @dataclass
+    class Section:
+        new_rule: bool = param(True, "a rule on by default since", absent=False, key="New/Rule")
+        old_rule: float = param(0.5, "a rule every log records", key="Old/Rule")
+
+    assert from_dict(Section, {"Old/Rule": 0.4}, recorded=True) == Section(False, 0.4)
+    assert from_dict(Section, {"New/Rule": True}, recorded=True) == Section(True, 0.5)
+    assert from_dict(Section, {"Old/Rule": 0.4}) == Section(True, 0.4)
+    old = RecordedConfig.from_tree({"slam": {"Grid/CellSize": 0.05}})
+    assert not (old.slam.odom_guess_corners or old.slam.odom_planar_fallback_arc
+                or old.slam.odom_feature_check_photometric)
+    assert old.slam.odom_feature_check is True                       # a key without an absent value

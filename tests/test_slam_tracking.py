@@ -713,7 +713,7 @@ def test_turns_and_steps_that_alternate_tick_by_tick_keep_the_heading_from_the_c
     corner, papered with a fine repeated pattern, the corners lock one period off (0.8° for a
     3° step) where the dense registration gets 3.0° from any start, and the feature check took
     the corners: 2.2° lost a frame on two frames.  Odom/FeatureCheckPhotometric keeps the dense
-    estimate there, where the view agrees better with the keyframe."""
+    estimate there, where the view agrees better with the keyframe.  (Both off by default.)"""
     from recorder.sim.suites import load_scene
 
     commands = ("F" * 10 + "LLFFFRRRR" + "F" * 6 + "RF" + "F" * 11 + "RFR" + "F" * 9 + "RRR" + "F" * 35 + "R"
@@ -747,8 +747,8 @@ def test_turning_in_place_at_a_plain_wall_does_not_slide_sideways_on_the_planar_
     along the wall toward the constant-velocity guess; the first such frames came out 2.3 cm
     sideways, the velocity learnt it, and each later frame slid 2.7 cm sideways while the robot
     turned in place: 0.8 m in 3 s in the session, 1.4 m here.  With the prior on the last step
-    moved onto the arc of a differential drive (Odom/PlanarFallbackArc), the sideways part is not
-    carried on."""
+    moved onto the arc of a differential drive (Odom/PlanarFallbackArc, off by default), the
+    sideways part is not carried on."""
     from recorder.sim.suites import load_scene
 
     commands = "FFFFLFRRRRRRFRFRFFFFFFFFFFFFRFLLLLLLRRRFLLLLRRRFRRRFLRRFFRRRRRRRRRFFRF"

@@ -112,7 +112,7 @@ class SlamConfig:
                                            "moved onto the arc of a differential drive (y = x tan(yaw / 2)), "
                                            "not the constant-velocity guess: a sideways step learnt from "
                                            "frames it placed is not carried on",
-                                           key="Odom/PlanarFallbackArc")
+                                           absent=False, key="Odom/PlanarFallbackArc")
     odom_guess_fitness_drop: float = param(0.1, "a frame whose fitness falls this far below the previous "
                                            "frame's is registered again from standing still (the motion "
                                            "changed); the better fit wins (1 = never)",
@@ -122,7 +122,7 @@ class SlamConfig:
                                      "Odom/FeatureCheckInliers) instead of the constant-velocity guess, where "
                                      "they give one within Odom/MaxTranslation and Odom/MaxRotation of it: a "
                                      "discrete-action robot's motion changes from one frame to the next",
-                                     key="Odom/GuessCorners")
+                                     absent=False, key="Odom/GuessCorners")
     odom_guess_reverse: float = param(0.0, "such a frame is also registered from the last motion reversed "
                                       "when that motion turned at least this far (deg; a turn in place "
                                       "that may have changed direction); the better fit wins (0 = never; "
@@ -177,7 +177,7 @@ class SlamConfig:
                                                  "the keyframe's at least as well there (normalised "
                                                  "cross-correlation where the depths agree): corners on a fine "
                                                  "repeated pattern can lock one period off",
-                                                 key="Odom/FeatureCheckPhotometric")
+                                                 absent=False, key="Odom/FeatureCheckPhotometric")
     odom_feature_check_turn: float = param(0.0, "Odom/FeatureCheck on a frame whose corners turned at least "
                                            "Odom/FeatureCheckRotation (a turn, not noise): largest difference "
                                            "(deg) between the dense and the corners' turn, at most "

@@ -85,9 +85,8 @@ class Tracker:
         # None once a frame had no corner step, until the next keyframe
         self._chain: np.ndarray | None = None
         # this frame's corner step, once computed (Odom/GuessCorners computes it before the dense
-        # registration, Odom/FeatureCheck reads it after): (frame count, step or None)
-        self._frame_step: tuple[int, np.ndarray | None] | None = None
-        self._frames = 0
+        # registration, Odom/FeatureCheck reads it after): (step or None,); None until computed
+        self._frame_step: tuple[np.ndarray | None] | None = None
         # the per-frame degeneracy check samples about 40 x 30 normals whatever the image size
         self._coarse_step = max(2, camera.width // 40)
 
@@ -99,7 +98,7 @@ class Tracker:
     def begin(self, period_ns: int) -> None:
         """A new frame, ``period_ns`` after the previous one."""
         self._period = max(period_ns, 0) * 1e-9
-        self._frames += 1
+        self._frame_step = None
 
     def end(self, gray: np.ndarray | None, depth: np.ndarray, rgbd=None, tracked: bool = False) -> None:
         """The frame is done: it is the previous one for Odom/FeatureFallback, and, ``tracked``
@@ -163,7 +162,7 @@ class Tracker:
             fallback = "hybrid" if method != "hybrid" else "intensity"
         return method, fallback, lam, u
 
-    def track(self, cur, depth: np.ndarray, depth_ok: bool, gray: np.ndarray | None = None) -> Registration:
+    def track(self, cur, depth: np.ndarray, depth_ok: bool, gray: np.ndarray | None) -> Registration:
         """The frame registered against the reference keyframe (judge it with :meth:`plausible`)."""
         guess = self.guess()
         if not depth_ok:
@@ -252,27 +251,19 @@ class Tracker:
         """Odom/GuessCorners: where the dense registration starts, the frame at the corners' step
         from the previous one, or ``guess`` without such a step (or with one beyond
         Odom/MaxTranslation and Odom/MaxRotation of the prediction, or the robot's limits)."""
-        c = self.cfg
-        if not c.odom_guess_corners:
+        if not self.cfg.odom_guess_corners:
             return guess
         step = self._step_of_frame(gray)
-        if step is None:
-            return guess
-        start = self.T_ref_cur @ step
-        dt, dr = self._deviation(Registration(start, 0.0, 0.0, 0.0, True), guess)
-        if dt > c.odom_max_translation or dr > math.radians(c.odom_max_rotation) or \
-                not self._within_limits(*planar_delta(step)):
-            return guess
-        return start
+        reg = None if step is None else self._corner_registration(step, guess)
+        return guess if reg is None else reg.T
 
     def _step_of_frame(self, gray: np.ndarray | None) -> np.ndarray | None:
         """The corners' step of this frame (Odom/FeatureCheckCorners, Odom/FeatureCheckInliers),
         computed once a frame."""
-        if self._frame_step is None or self._frame_step[0] != self._frames:
+        if self._frame_step is None:
             c = self.cfg
-            self._frame_step = (self._frames, self._corner_step(gray, c.odom_feature_check_corners,
-                                                                c.odom_feature_check_inliers))
-        return self._frame_step[1]
+            self._frame_step = (self._corner_step(gray, c.odom_feature_check_corners, c.odom_feature_check_inliers),)
+        return self._frame_step[0]
 
     def _track_methods(self, register, guess: np.ndarray, method: str, fallback: str,
                        start: np.ndarray | None = None) -> Registration:
@@ -362,8 +353,8 @@ class Tracker:
         return step_t <= 0.02 + c.odom_max_speed * self._period and \
             step_r <= math.radians(2.0 + c.odom_max_turn_rate * self._period)
 
-    def check_features(self, cur, gray: np.ndarray | None, reg: Registration, rgb: np.ndarray | None = None,
-                       depth: np.ndarray | None = None) -> Registration:
+    def check_features(self, cur, gray: np.ndarray | None, reg: Registration, rgb: np.ndarray,
+                       depth: np.ndarray) -> Registration:
         """Odom/FeatureCheck: the plausible dense estimate ``reg``, or, where the corners tracked
         from the previous frame move differently, the dense registration from their motion, or
         their motion itself (with Odom/FeatureCheckPhotometric, only where the view ``rgb``,
@@ -397,8 +388,8 @@ class Tracker:
                 reg = again
             else:
                 corners = self._corner_registration(step, guess)
-                if corners is not None and c.odom_feature_check_photometric and rgb is not None and \
-                        depth is not None and not self._agrees_as_well(corners, reg, rgb, depth, kf):
+                if corners is not None and c.odom_feature_check_photometric and \
+                        not self._agrees_as_well(corners, reg, rgb, depth, kf):
                     # the dense registration from the corners' motion came back to its own, and the
                     # view agrees better with the keyframe there: the corners are the ones astray
                     corners = None

@@ -226,8 +226,9 @@ def test_a_heading_broken_by_a_reset_is_repaired_by_a_loop_found_by_appearance(w
 def test_turning_in_front_of_a_plain_wall_is_tracked_with_the_degenerate_motion_prior(prior, features, planar):
     # bench31/07 starts 0.5 m from a plain wall: every surface in view is that wall, so the
     # registration slides along it; only the motion guess says the robot did not.  The
-    # frame-to-frame feature odometry (Odom/FeatureFallback, with Odom/FeatureCheck) holds the
-    # turn too, and so does the planar fallback alone (Odom/PlanarFallback, on by default).
+    # frame-to-frame feature odometry (Odom/FeatureFallback, with Odom/FeatureCheck and the
+    # corners' start, Odom/GuessCorners) holds the turn too, and so does the planar fallback
+    # alone (Odom/PlanarFallback, on by default).
     from recorder.sim.suites import load_scene
 
     spec = load_scene("bench31/07")
@@ -236,7 +237,8 @@ def test_turning_in_front_of_a_plain_wall_is_tracked_with_the_degenerate_motion_
         slam = Slam(apply_overrides(SlamConfig(), [f"Odom/DegenerateMotionPrior={str(prior).lower()}",
                                                    f"Odom/FeatureFallback={str(features).lower()}",
                                                    f"Odom/FeatureCheck={str(features).lower()}",
-                                                   f"Odom/PlanarFallback={0.01 if planar else 0}"]),
+                                                   f"Odom/PlanarFallback={0.01 if planar else 0}",
+                                                   f"Odom/GuessCorners={str(features).lower()}"]),
                     SLAM_CAMERA)
         start, outs = _run(w, slam, [Action.LEFT] * 30 + [None])
         lost = sum(o.tracking == Tracking.LOST for o in outs)
@@ -271,16 +273,19 @@ def _planar_config(*extra: str) -> SlamConfig:
 def test_the_feature_check_does_not_trust_the_corners_forward_motion_over_the_dense_estimate(world):
     """The corners' forward motion is noisier than a dense estimate's.  Checked at 2 cm
     (Odom/FeatureCheckTranslation), the check took it over planar_intensity's where the two
-    differed, and a 1 m drive ended 12 cm off; at the default the turn alone is checked."""
+    differed, and a 1 m drive ended 12 cm off; at the default the turn alone is checked.  With
+    the photometric judge (Odom/FeatureCheckPhotometric, the default) even the 2 cm check keeps
+    the dense estimate where the view agrees with the keyframe better there."""
     x0, y0, _ = world.spec.start
     drift = {}
-    for name, extra in (("2 cm", ["Odom/FeatureCheckTranslation=0.02"]), ("default", []),
+    for name, extra in (("2 cm", ["Odom/FeatureCheckTranslation=0.02", "Odom/FeatureCheckPhotometric=false"]),
+                        ("2 cm, judged", ["Odom/FeatureCheckTranslation=0.02"]), ("default", []),
                         ("off", ["Odom/FeatureCheck=false"])):
         world.set_pose(x0, y0, _open_heading(world, 1.0))
         slam = Slam(_planar_config("RGBD/LoopClosure=false", *extra), SLAM_CAMERA)
         start, outs = _run(world, slam, [Action.FORWARD] * 40 + [None])
         drift[name] = _error(world, start, outs[-1])[0]
-    assert drift["2 cm"] > 0.05 and drift["default"] < 0.03 and drift["off"] < 0.03
+    assert drift["2 cm"] > 0.05 and drift["2 cm, judged"] < 0.03 and drift["default"] < 0.03 and drift["off"] < 0.03
 
 
 def _wobbly(depth: np.ndarray, k: int) -> np.ndarray:
@@ -360,8 +365,11 @@ def test_a_wrong_loop_by_appearance_is_not_closed_until_successive_views_agree(m
     T0 = np.linalg.inv(se2_to_matrix(*spec.start))
     worst, loops = {}, {}
     for k in (1, 2):
+        # the odometry as when the wrong loop was found (from the constant-velocity guess): from the
+        # corners' step (Odom/GuessCorners, the default) the estimate is near enough the truth by
+        # then that the wrong candidate fails the graph check
         cfg = apply_overrides(SlamConfig(), ["RGBD/LoopByAppearance=true", f"RGBD/LoopConsistency={k}",
-                                             f"RGBD/LoopConsistencyReverse={reverse}"])
+                                             f"RGBD/LoopConsistencyReverse={reverse}", "Odom/GuessCorners=false"])
         slam = Slam(cfg, SLAM_CAMERA)
         errs = []
         for i, (rgb, depth) in enumerate(frames):
@@ -376,7 +384,7 @@ def test_a_wrong_loop_by_appearance_is_not_closed_until_successive_views_agree(m
 @pytest.mark.parametrize("overrides,holds", [([], True), (["Odom/Holonomic=false", "Odom/FeatureArc=false"], True),
                                               (["Odom/FeatureArc=false", "Odom/FeatureCheck=false"], True),
                                               (["Odom/FeatureArc=false", "Odom/FeatureCheck=false",
-                                                "Odom/PlanarFallback=0"], False)])
+                                                "Odom/PlanarFallback=0", "Odom/GuessCorners=false"], False)])
 def test_a_turn_in_a_corridor_keeps_its_heading_when_steps_must_be_arcs(overrides, holds):
     """bench31/23, 43.8 s into a recorded session: driving down a corridor, then a 90° turn in
     place.  On the turn's first frames the dense registration trades the turn for a sideways
@@ -386,7 +394,7 @@ def test_a_turn_in_a_corridor_keeps_its_heading_when_steps_must_be_arcs(override
     trades the turn for a sideways step too, and the heading breaks (with Odom/FeatureCheck
     off: on, the corners check the turn's first frames, and it never gets so far), unless the
     planar fallback (Odom/PlanarFallback, on by default) places the frames every other method
-    lost."""
+    lost, or the dense registration starts from the corners' step (Odom/GuessCorners)."""
     from recorder.sim.suites import load_scene
 
     with World(load_scene("bench31/23"), CAMERA) as w:
@@ -401,14 +409,16 @@ def test_a_turn_in_a_corridor_keeps_its_heading_when_steps_must_be_arcs(override
         assert lost > 20 and dyaw > 45.0
 
 
-@pytest.mark.parametrize("overrides,holds", [([], True), (["Odom/FeatureCheck=false"], False)])
+@pytest.mark.parametrize("overrides,holds", [([], True), (["Odom/FeatureCheck=false"], True),
+                                             (["Odom/FeatureCheck=false", "Odom/GuessCorners=false"], False)])
 def test_turning_back_and_forth_where_a_corridor_opens_keeps_the_heading(overrides, holds):
     """bench31/24, 190 s into a recorded session: the robot turns left 66° in place where a
     corridor opens beside it, back 30° and left again.  Every dense frame-to-keyframe estimate
     of the turn was plausible and wrong: the surfaces fit a 2–5 cm sideways step with hardly
     any turn, the constant-velocity guess learnt that, and the heading was 19° off after the
     turns (in the session, 100° after a few more).  The corners tracked from frame to frame
-    see the turn (Odom/FeatureCheck), and the heading holds."""
+    see the turn (Odom/FeatureCheck), and the heading holds; so it does where the dense
+    registration starts from their step (Odom/GuessCorners) without the check."""
     from recorder.sim.suites import load_scene
 
     L, R, F = Action.LEFT, Action.RIGHT, Action.FORWARD
@@ -582,15 +592,19 @@ def test_a_straight_drive_along_a_patterned_wall_keeps_its_heading_with_the_chec
 
 def _recorded_and_replayed(tmp_path, scene: str, duration: int, override: str):
     """The trajectory errors of a closed-loop orient session (seed 0) as recorded, with the
-    defaults of the session traced (Grid/RangeMax 4 m; the grid sees 5 m since, so the agent
-    drives another route), and replayed open loop with ``override``."""
+    defaults of the session traced (Grid/RangeMax 4 m: the grid sees 5 m since, so the agent
+    drives another route; the dense registration from the constant-velocity guess and the planar
+    fallback's prior on it: Odom/GuessCorners, Odom/FeatureCheckPhotometric and
+    Odom/PlanarFallbackArc are on since), and replayed open loop with ``override``."""
     from recorder.cli import main as record
     from replay.cli import main as replay
     from replay.metrics.trajectory import trajectory_error
 
     log, out = tmp_path / "s.mcap", tmp_path / "r.mcap"
     assert record(["session", "--scene", scene, "--variant", "orient", "--duration", str(duration), "--seed", "0",
-                   "--set", "slam.Grid/RangeMax=4.0", "-q", "-o", str(log)]) == 0
+                   "--set", "slam.Grid/RangeMax=4.0", "--set", "slam.Odom/GuessCorners=false",
+                   "--set", "slam.Odom/FeatureCheckPhotometric=false", "--set", "slam.Odom/PlanarFallbackArc=false",
+                   "-q", "-o", str(log)]) == 0
     assert replay(["slam", str(log), "--set", override, "-o", str(out), "-q"]) == 0
     return trajectory_error(log), trajectory_error(out)
 
@@ -611,16 +625,21 @@ def test_a_short_turn_after_a_drive_keeps_its_heading_with_the_check_on_turns(tm
     assert fixed.yaw_err_deg_max < 3.5
 
 
-@pytest.mark.parametrize("overrides,holds", [(["Odom/DegenerateStepCheck=0"], False), ([], True)])
-def test_a_drive_down_a_corridor_whose_view_repeats_is_not_stopped_short(overrides, holds):
+@pytest.mark.parametrize("overrides,ahead", [(["Odom/DegenerateStepCheck=0"], (0.0, 0.25)), ([], (0.33, 0.7)),
+                                              (["Odom/DegenerateStepStart=true"], (0.55, 0.95))])
+def test_a_drive_down_a_corridor_whose_view_repeats_is_not_stopped_short(overrides, ahead):
     """bench31/25, 166.4 s into an oracle recording replayed with SLAM (tools/bench_slam_large.py):
     0.9 m straight down a corridor with plain walls toward a wall 8.4 m ahead.  Against its
     keyframe the view fits itself 0.5 m further on as well as where it is, and the estimate
     stops after 0.17 m without Odom/DegenerateStepCheck (0).  With it (the default, 0.1 m) the
-    estimate follows the chain of
-    frame-to-frame steps once the far wall is within Odom/DepthMax, 0.4 m into the drive (before
-    that nothing in view measures motion along the corridor: the chain then follows the
-    estimate; at the check's 0.1 m the estimate ends 0.5 m ahead, 0.1 m short of the chain)."""
+    estimate follows the chain of frame-to-frame steps once the far wall is within Odom/DepthMax,
+    0.4 m into the drive (before that nothing in view measures motion along the corridor: the
+    chain then follows the estimate), but only where the two are 0.1 m apart: 0.37 m ahead at the
+    end (0.50 m with the dense registration started from the constant-velocity guess, as before
+    Odom/GuessCorners: one frame's registration fell into the far basin there, from a start 2 mm
+    from this one's).  Started from the chain along the corridor as well (Odom/DegenerateStepStart,
+    off by default: the scripted loops' drift doubled), each registration settles in the chain's
+    basin: 0.61 m."""
     from recorder.sim.suites import load_scene
 
     with World(load_scene("bench31/25"), CAMERA) as w:
@@ -630,11 +649,7 @@ def test_a_drive_down_a_corridor_whose_view_repeats_is_not_stopped_short(overrid
         truth = matrix_to_se2(np.linalg.inv(se2_to_matrix(*start)) @ se2_to_matrix(*w.pose))[0]
     assert truth == pytest.approx(0.9, abs=0.01)
     assert all(o.tracking != Tracking.LOST for o in outs)
-    ahead = outs[-1].pose2d[0]
-    if holds:
-        assert ahead > 0.45
-    else:
-        assert ahead < 0.3
+    assert ahead[0] < outs[-1].pose2d[0] < ahead[1]
 
 
 def test_a_wall_at_the_end_of_a_corridor_constrains_motion_along_it_only_within_range():
@@ -696,10 +711,10 @@ def test_a_local_keyframe_that_slides_along_a_plain_wall_is_not_taken_for_the_ro
     assert dyaw < 2.0 and dist < 0.1
 
 
-GUESS_CORNERS = ["Odom/GuessCorners=true", "Odom/FeatureCheckPhotometric=true"]
+GUESS_CORNERS_OFF = ["Odom/GuessCorners=false", "Odom/FeatureCheckPhotometric=false"]
 
 
-@pytest.mark.parametrize("overrides,holds", [([], False), (GUESS_CORNERS[:1], False), (GUESS_CORNERS, True)])
+@pytest.mark.parametrize("overrides,holds", [(GUESS_CORNERS_OFF, False), (GUESS_CORNERS_OFF[1:], False), ([], True)])
 def test_turns_and_steps_that_alternate_tick_by_tick_keep_the_heading_from_the_corners_guess(overrides, holds):
     """bench31/28, the large-flat benchmark's log (oracle-driven, orient, seed 0), 143-168.5 s: the
     robot drives to a doorway and through it, turning between steps, turns in place in a room's
@@ -713,7 +728,7 @@ def test_turns_and_steps_that_alternate_tick_by_tick_keep_the_heading_from_the_c
     corner, papered with a fine repeated pattern, the corners lock one period off (0.8° for a
     3° step) where the dense registration gets 3.0° from any start, and the feature check took
     the corners: 2.2° lost a frame on two frames.  Odom/FeatureCheckPhotometric keeps the dense
-    estimate there, where the view agrees better with the keyframe.  (Both off by default.)"""
+    estimate there, where the view agrees better with the keyframe.  (Both on by default.)"""
     from recorder.sim.suites import load_scene
 
     commands = ("F" * 10 + "LLFFFRRRR" + "F" * 6 + "RF" + "F" * 11 + "RFR" + "F" * 9 + "RRR" + "F" * 35 + "R"
@@ -739,7 +754,7 @@ def test_turns_and_steps_that_alternate_tick_by_tick_keep_the_heading_from_the_c
         assert worst > 3.0
 
 
-@pytest.mark.parametrize("overrides,holds", [([], False), (["Odom/PlanarFallbackArc=true"], True)])
+@pytest.mark.parametrize("overrides,holds", [(["Odom/PlanarFallbackArc=false"], False), ([], True)])
 def test_turning_in_place_at_a_plain_wall_does_not_slide_sideways_on_the_planar_fallback_s_prior(overrides, holds):
     """bench31/19, orient, seed 0, closed loop (at f38ef5a, Odom/GuessCorners on), 106-113 s: the
     robot drives up to a plain wall and turns left and right in front of it.  Every dense
@@ -747,7 +762,7 @@ def test_turning_in_place_at_a_plain_wall_does_not_slide_sideways_on_the_planar_
     along the wall toward the constant-velocity guess; the first such frames came out 2.3 cm
     sideways, the velocity learnt it, and each later frame slid 2.7 cm sideways while the robot
     turned in place: 0.8 m in 3 s in the session, 1.4 m here.  With the prior on the last step
-    moved onto the arc of a differential drive (Odom/PlanarFallbackArc, off by default), the
+    moved onto the arc of a differential drive (Odom/PlanarFallbackArc, the default), the
     sideways part is not carried on."""
     from recorder.sim.suites import load_scene
 

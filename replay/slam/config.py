@@ -98,6 +98,13 @@ class SlamConfig:
                                               "from the chain of those steps since the keyframe, it "
                                               "takes the chain's (0: off)",
                                               key="Odom/DegenerateStepCheck", range=(0.0, None))
+    odom_degenerate_step_start: bool = param(False, "Odom/DegenerateStepCheck: where the chain of frame-to-frame "
+                                             "steps is measured, the dense registration also starts from it "
+                                             "along the keyframe's unconstrained direction (the view fits "
+                                             "itself at several offsets there, and the registration settles in "
+                                             "the basin it starts in; off: the scripted loops' drift "
+                                             "doubled, docs/slam.md)",
+                                             absent=False, key="Odom/DegenerateStepStart")
     odom_degenerate_step_constraint: float = param(0.02, "Odom/DegenerateStepCheck: how well (0-1, as "
                                                    "Odom/MinPlanarConstraint) the frame's surfaces must "
                                                    "constrain the keyframe's unconstrained direction (a wall "
@@ -108,7 +115,7 @@ class SlamConfig:
                                         "guess (per correspondence, 1/m²) is the last try before a loss: one "
                                         "plain wall fixes the heading and the distance to it, the prior the "
                                         "slide along it (0: off)", key="Odom/PlanarFallback", range=(0.0, 1.0))
-    odom_planar_fallback_arc: bool = param(False, "Odom/PlanarFallback's prior is the last frame-to-frame step "
+    odom_planar_fallback_arc: bool = param(True, "Odom/PlanarFallback's prior is the last frame-to-frame step "
                                            "moved onto the arc of a differential drive (y = x tan(yaw / 2)), "
                                            "not the constant-velocity guess: a sideways step learnt from "
                                            "frames it placed is not carried on",
@@ -117,7 +124,12 @@ class SlamConfig:
                                            "frame's is registered again from standing still (the motion "
                                            "changed); the better fit wins (1 = never)",
                                            key="Odom/GuessFitnessDrop", range=(0.0, 1.0))
-    odom_guess_corners: bool = param(False, "the dense registration starts from the frame-to-frame motion of the "
+    odom_guess_fitness_methods: bool = param(False, "a frame still Odom/GuessFitnessDrop below the previous "
+                                             "frame's after the retry from standing still is registered with "
+                                             "the other methods too, from the same start; a tightly plausible "
+                                             "one that fits better by half the drop wins",
+                                             absent=False, key="Odom/GuessFitnessMethods")
+    odom_guess_corners: bool = param(True, "the dense registration starts from the frame-to-frame motion of the "
                                      "corners tracked from the previous frame (Odom/FeatureCheckCorners, "
                                      "Odom/FeatureCheckInliers) instead of the constant-velocity guess, where "
                                      "they give one within Odom/MaxTranslation and Odom/MaxRotation of it: a "
@@ -172,7 +184,7 @@ class SlamConfig:
     odom_feature_check_rotation: float = param(2.0, "Odom/FeatureCheck: largest difference (deg) between the "
                                                "dense and the corners' frame-to-frame turn",
                                                key="Odom/FeatureCheckRotation", range=(0.0, 180.0))
-    odom_feature_check_photometric: bool = param(False, "Odom/FeatureCheck takes the corners' motion over the "
+    odom_feature_check_photometric: bool = param(True, "Odom/FeatureCheck takes the corners' motion over the "
                                                  "dense estimate only where the view's grey values agree with "
                                                  "the keyframe's at least as well there (normalised "
                                                  "cross-correlation where the depths agree): corners on a fine "

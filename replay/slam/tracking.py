@@ -81,6 +81,8 @@ class Tracker:
         self._step_chain: np.ndarray | None = None
         self._step_next: np.ndarray | None = None    # the chain at this frame, once accepted
         self._step_velocity: np.ndarray | None = None  # the frame's step when it was moved to the chain
+        # this frame's registration against the previous one, once made: (registration or None,)
+        self._frame_ff: tuple[Registration | None] | None = None
         # the frame in the reference keyframe by the corners' steps alone (Odom/FeatureCheckDrift);
         # None once a frame had no corner step, until the next keyframe
         self._chain: np.ndarray | None = None
@@ -99,6 +101,7 @@ class Tracker:
         """A new frame, ``period_ns`` after the previous one."""
         self._period = max(period_ns, 0) * 1e-9
         self._frame_step = None
+        self._frame_ff = None
 
     def end(self, gray: np.ndarray | None, depth: np.ndarray, rgbd=None, tracked: bool = False) -> None:
         """The frame is done: it is the previous one for Odom/FeatureFallback, and, ``tracked``
@@ -169,6 +172,12 @@ class Tracker:
             return Registration(guess, 0.0, 0.0, 0.0, False)
         start = self._corner_start(gray, guess)
         kf = self.memory[self.ref]
+        if self.cfg.odom_degenerate_step_start and kf.free_dir is not None and \
+                self.cfg.odom_degenerate_step_check > 0.0 and self._step_chain is not None:
+            chain = self._chain_at(cur, depth, kf.free_dir)
+            if chain is not None:
+                start = _moved_along(Registration(start, 0.0, 0.0, 0.0, True), kf.free_dir,
+                                     _offset_along(start, chain, kf.free_dir)).T
         method, fallback = kf.method, kf.fallback
         if method == "point_to_plane" and fallback != "none":
             # the keyframe was well constrained, but the view may have turned degenerate since
@@ -229,15 +238,12 @@ class Tracker:
         if self._prev_rgbd is None:
             self._step_chain = None
             return reg
-        if not self._constrains(depth, free_dir):
+        chain = self._chain_at(cur, depth, free_dir)
+        if chain is None:
             return reg
-        ff = self.odom.register(cur, self._prev_rgbd, self.velocity, "point_to_plane")
+        assert self._frame_ff is not None and self._frame_ff[0] is not None
+        ff = self._frame_ff[0]
         c = self.cfg
-        if not ff.solved or ff.fitness < c.odom_min_fitness or ff.inlier_rmse > c.odom_max_rmse or \
-                ff.out_of_plane > c.odom_max_out_of_plane or not self._within_limits(*planar_delta(ff.T)):
-            return reg
-        assert self._step_chain is not None
-        chain = self._step_chain @ ff.T
         self._step_next = chain
         d = _offset_along(reg.T, chain, free_dir)
         if abs(d) <= c.odom_degenerate_step_check:
@@ -246,6 +252,21 @@ class Tracker:
         # chain is what they were), and the motion from the previous frame is the chain's step
         self._step_velocity = ff.T
         return _moved_along(reg, free_dir, d)
+
+    def _chain_at(self, cur, depth: np.ndarray, free_dir: tuple[float, float]) -> np.ndarray | None:
+        """The frame in the reference keyframe by the chain of frame-to-frame steps, where the
+        frame's own surfaces constrain ``free_dir`` and its step from the previous frame
+        (point-to-plane, from the last step; made once a frame) is a good one."""
+        if self._prev_rgbd is None or self._step_chain is None or not self._constrains(depth, free_dir):
+            return None
+        if self._frame_ff is None:
+            ff = self.odom.register(cur, self._prev_rgbd, self.velocity, "point_to_plane")
+            c = self.cfg
+            good = ff.solved and ff.fitness >= c.odom_min_fitness and ff.inlier_rmse <= c.odom_max_rmse and \
+                ff.out_of_plane <= c.odom_max_out_of_plane and self._within_limits(*planar_delta(ff.T))
+            self._frame_ff = (ff if good else None,)
+        ff = self._frame_ff[0]
+        return None if ff is None else self._step_chain @ ff.T
 
     def _corner_start(self, gray: np.ndarray | None, guess: np.ndarray) -> np.ndarray:
         """Odom/GuessCorners: where the dense registration starts, the frame at the corners' step
@@ -294,6 +315,20 @@ class Tracker:
                 if self.plausible(retry, guess) and \
                         (not ok or retry.fitness > reg.fitness + 0.5 * self.cfg.odom_guess_fitness_drop):
                     reg, ok = retry, True
+            if self.cfg.odom_guess_fitness_methods and ok and \
+                    reg.fitness < self._last_fitness - self.cfg.odom_guess_fitness_drop:
+                # still far less fit than the frame before: the method itself may have settled in a
+                # wrong minimum (bench31/27, 97.3 s: a turn after a drive, hybrid from the guess and
+                # from standing still both kept -0.3 to -0.6 deg of a +3 deg turn at fitness 0.37,
+                # the frame before fitted 0.73); the other methods from where it started, the
+                # fittest plausible one wins by the same margin
+                for other in _STRATEGIES:
+                    if other == method:
+                        continue
+                    alt = register(start, other)
+                    if self.plausible(alt, guess, tight=True) and \
+                            alt.fitness > reg.fitness + 0.5 * self.cfg.odom_guess_fitness_drop:
+                        reg = alt
         if fallback in ("none", method) or self.plausible(reg, guess, tight=True):
             return reg
         alt = register(start, fallback)

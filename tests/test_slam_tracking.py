@@ -38,6 +38,19 @@ def _error(world, start, out) -> tuple[float, float]:
     return math.hypot(x, y), abs(math.degrees(wrap_angle(yaw)))
 
 
+def _drive(scene: str, x: float, y: float, yaw_deg: float, actions, overrides) -> tuple[float, float, list]:
+    """SLAM with ``overrides`` on a drive of ``actions`` from a pose in a bench scene: the final
+    position and heading errors against the truth, and every frame's output."""
+    from recorder.sim.suites import load_scene
+
+    with World(load_scene(scene), CAMERA) as w:
+        assert w.set_pose(x, y, math.radians(yaw_deg))
+        slam = Slam(apply_overrides(SlamConfig(), overrides), SLAM_CAMERA)
+        start, outs = _run(w, slam, actions)
+        dist, dyaw = _error(w, start, outs[-1])
+    return dist, dyaw, outs
+
+
 def _open_heading(world, length: float) -> float:
     """A heading from the start along which the robot can drive ``length`` metres (plus margin)."""
     x0, y0, yaw0 = world.spec.start
@@ -384,7 +397,8 @@ def test_a_wrong_loop_by_appearance_is_not_closed_until_successive_views_agree(m
 @pytest.mark.parametrize("overrides,holds", [([], True), (["Odom/Holonomic=false", "Odom/FeatureArc=false"], True),
                                               (["Odom/FeatureArc=false", "Odom/FeatureCheck=false"], True),
                                               (["Odom/FeatureArc=false", "Odom/FeatureCheck=false",
-                                                "Odom/PlanarFallback=0", "Odom/GuessCorners=false"], False)])
+                                                "Odom/PlanarFallback=0", "Odom/GuessCorners=false",
+                                                "Odom/GuessFitnessMethods=false"], False)])
 def test_a_turn_in_a_corridor_keeps_its_heading_when_steps_must_be_arcs(overrides, holds):
     """bench31/23, 43.8 s into a recorded session: driving down a corridor, then a 90° turn in
     place.  On the turn's first frames the dense registration trades the turn for a sideways
@@ -394,7 +408,8 @@ def test_a_turn_in_a_corridor_keeps_its_heading_when_steps_must_be_arcs(override
     trades the turn for a sideways step too, and the heading breaks (with Odom/FeatureCheck
     off: on, the corners check the turn's first frames, and it never gets so far), unless the
     planar fallback (Odom/PlanarFallback, on by default) places the frames every other method
-    lost, or the dense registration starts from the corners' step (Odom/GuessCorners)."""
+    lost, or the dense registration starts from the corners' step (Odom/GuessCorners), or a frame
+    whose fitness fell is registered with the other methods too (Odom/GuessFitnessMethods)."""
     from recorder.sim.suites import load_scene
 
     with World(load_scene("bench31/23"), CAMERA) as w:
@@ -410,7 +425,9 @@ def test_a_turn_in_a_corridor_keeps_its_heading_when_steps_must_be_arcs(override
 
 
 @pytest.mark.parametrize("overrides,holds", [([], True), (["Odom/FeatureCheck=false"], True),
-                                             (["Odom/FeatureCheck=false", "Odom/GuessCorners=false"], False)])
+                                             (["Odom/FeatureCheck=false", "Odom/GuessCorners=false"], True),
+                                             (["Odom/FeatureCheck=false", "Odom/GuessCorners=false",
+                                               "Odom/GuessFitnessMethods=false"], False)])
 def test_turning_back_and_forth_where_a_corridor_opens_keeps_the_heading(overrides, holds):
     """bench31/24, 190 s into a recorded session: the robot turns left 66° in place where a
     corridor opens beside it, back 30° and left again.  Every dense frame-to-keyframe estimate
@@ -418,16 +435,12 @@ def test_turning_back_and_forth_where_a_corridor_opens_keeps_the_heading(overrid
     any turn, the constant-velocity guess learnt that, and the heading was 19° off after the
     turns (in the session, 100° after a few more).  The corners tracked from frame to frame
     see the turn (Odom/FeatureCheck), and the heading holds; so it does where the dense
-    registration starts from their step (Odom/GuessCorners) without the check."""
-    from recorder.sim.suites import load_scene
-
+    registration starts from their step (Odom/GuessCorners) without the check, and without both
+    where a frame whose fitness fell is registered with the other methods too
+    (Odom/GuessFitnessMethods)."""
     L, R, F = Action.LEFT, Action.RIGHT, Action.FORWARD
     actions = [F, F, F, L, F] + [L] * 21 + [F] + [R] * 10 + [F] * 4 + [R, F] + [L] * 11 + [F] * 4 + [None]
-    with World(load_scene("bench31/24"), CAMERA) as w:
-        assert w.set_pose(1.5850, 6.2527, math.radians(-78.36))
-        slam = Slam(apply_overrides(SlamConfig(), overrides), SLAM_CAMERA)
-        start, outs = _run(w, slam, actions)
-        dist, dyaw = _error(w, start, outs[-1])
+    dist, dyaw, outs = _drive("bench31/24", 1.5850, 6.2527, -78.36, actions, overrides)
     assert all(o.tracking != Tracking.LOST for o in outs)
     if holds:
         # the check looks at the turn alone (Odom/FeatureCheckTranslation): some of the slide stays
@@ -778,3 +791,22 @@ def test_turning_in_place_at_a_plain_wall_does_not_slide_sideways_on_the_planar_
         assert dist < 0.05 and dyaw < 1.0
     else:
         assert dist > 0.5
+
+
+@pytest.mark.parametrize("overrides,holds", [(["Odom/GuessFitnessMethods=false"], False), ([], True)])
+def test_a_turn_after_a_drive_past_a_plain_wall_keeps_its_heading_with_the_other_methods(overrides, holds):
+    """bench31/27, the large-flat benchmark's log (oracle-driven, orient, seed 0), 96.1-97.7 s: eleven
+    steps forward beside a plain wall, then one 3° turn to the left, then on.  The view is
+    degenerate, hybrid leads, and the corners give no step; on the turn the constant-velocity
+    guess is the forward step, and hybrid from it and from standing still both kept -0.3 to -0.6°
+    of the +3° at fitness 0.37 (the frame before fitted 0.73): 3.7° of heading lost in one frame
+    (in the replay the frame became a keyframe and the heading 4° off by 98 s).  Registered with
+    the other methods too where the fitness stays that far down (Odom/GuessFitnessMethods), the
+    turn is measured."""
+    actions = [Action.FORWARD] * 11 + [Action.LEFT] + [Action.FORWARD] * 4 + [None]
+    dist, dyaw, outs = _drive("bench31/27", 4.9854, 3.5031, 123.134, actions, overrides)
+    assert all(o.tracking != Tracking.LOST for o in outs)
+    if holds:
+        assert dyaw < 1.0 and dist < 0.05
+    else:
+        assert dyaw > 3.0

@@ -124,7 +124,7 @@ class SlamConfig:
                                            "frame's is registered again from standing still (the motion "
                                            "changed); the better fit wins (1 = never)",
                                            key="Odom/GuessFitnessDrop", range=(0.0, 1.0))
-    odom_guess_fitness_methods: bool = param(False, "a frame still Odom/GuessFitnessDrop below the previous "
+    odom_guess_fitness_methods: bool = param(True, "a frame still Odom/GuessFitnessDrop below the previous "
                                              "frame's after the retry from standing still is registered with "
                                              "the other methods too, from the same start; a tightly plausible "
                                              "one that fits better by half the drop wins",

@@ -810,3 +810,22 @@ def test_a_turn_after_a_drive_past_a_plain_wall_keeps_its_heading_with_the_other
         assert dyaw < 1.0 and dist < 0.05
     else:
         assert dyaw > 3.0
+
+
+@pytest.mark.parametrize("overrides,holds", [([], False), (["Odom/DegenerateTurnFromPlanes=true"], True)])
+def test_a_straight_drive_down_a_degenerate_corridor_keeps_its_heading_with_the_turn_from_planes(overrides, holds):
+    """bench31/26, the large-flat benchmark's log (oracle-driven, orient, seed 0), 114.5-117 s: two
+    steps, a 3° turn and 22 steps straight down a corridor.  The view leaves motion along it
+    unconstrained, so hybrid leads, and from the constant-velocity guess it turned -0.2 to -0.7°
+    a frame with the truth at 0 (the guess carries each frame's error into the next): 5.7° off
+    here after 2.5 s.  Point-to-plane from hybrid's estimate gets the heading from any start
+    there; with the pose from it but for the position along the corridor
+    (Odom/DegenerateTurnFromPlanes, off by default) the heading holds."""
+    actions = {"F": Action.FORWARD, "L": Action.LEFT}
+    dist, dyaw, outs = _drive("bench31/26", 5.3525, 5.7858, 179.504,
+                              [actions[c] for c in "FFLFFFFFFFFFFFFFFFFFFFFFF"] + [None], overrides)
+    assert all(o.tracking != Tracking.LOST for o in outs)
+    if holds:
+        assert dyaw < 1.0 and dist < 0.03
+    else:
+        assert dyaw > 3.0

@@ -105,6 +105,14 @@ class SlamConfig:
                                              "the basin it starts in; off: the scripted loops' drift "
                                              "doubled, docs/slam.md)",
                                              absent=False, key="Odom/DegenerateStepStart")
+    odom_degenerate_turn_from_planes: bool = param(False, "where Odom/DegenerateStrategy led on a view that leaves "
+                                                   "one direction of planar motion unconstrained, the frame is "
+                                                   "also registered point-to-plane from its estimate, and takes "
+                                                   "that pose but for its position along the direction, which "
+                                                   "keeps the degenerate strategy's: point-to-plane gets the "
+                                                   "heading there from any start, hybrid keeps part of the "
+                                                   "error it starts with",
+                                                   absent=False, key="Odom/DegenerateTurnFromPlanes")
     odom_degenerate_step_constraint: float = param(0.02, "Odom/DegenerateStepCheck: how well (0-1, as "
                                                    "Odom/MinPlanarConstraint) the frame's surfaces must "
                                                    "constrain the keyframe's unconstrained direction (a wall "

@@ -194,6 +194,9 @@ class Tracker:
             return tried[-1]
 
         reg = self._track_methods(register, guess, method, fallback, start)
+        if self.cfg.odom_degenerate_turn_from_planes and method == self.cfg.odom_degenerate_strategy \
+                and method != "point_to_plane" and reg.solved and self.plausible(reg, guess):
+            reg = self._turn_from_planes(cur, depth, kf, reg, guess)
         if kf.free_dir is not None and tried[0].solved and not self.plausible(reg, guess):
             # Odom/DegenerateMotionPrior: the keyframe's surfaces leave one direction of planar
             # motion unobserved (a plain wall ahead) and the estimate slid along it: there the
@@ -206,6 +209,29 @@ class Tracker:
                 self._step_chain is not None and self.plausible(reg, guess):
             reg = self._check_degenerate_step(cur, depth, reg, guess, kf.free_dir)
         return reg
+
+    def _turn_from_planes(self, cur, depth: np.ndarray, kf, reg: Registration, guess: np.ndarray) -> Registration:
+        """Odom/DegenerateTurnFromPlanes: ``reg`` (the degenerate strategy's estimate on a view
+        that leaves one direction of planar motion unconstrained) with everything but its
+        position along that direction from point-to-plane started at it.
+
+        bench31/26 (the large-flat benchmark's log), 115-117 s: driving straight down a corridor,
+        hybrid from the constant-velocity guess turned -0.2 to -0.7 deg a frame with the truth at
+        0, the guess carrying each frame's error into the next; registered against the same
+        keyframes, point-to-plane came within 0.1 deg of the true heading from every start tried
+        (the truth, 1 deg off, standing still 12-20 cm back) and slid only along the corridor,
+        which hybrid measures."""
+        if kf.free_dir is not None:
+            u = kf.free_dir
+        else:   # the view's own weakest direction, turned into the keyframe's frame
+            uc = self.methods(depth, self._coarse_step)[3]
+            R = self.T_ref_cur[:2, :2]
+            u = (float(R[0, 0] * uc[0] + R[0, 1] * uc[1]), float(R[1, 0] * uc[0] + R[1, 1] * uc[1]))
+        p2p = self.odom.register(cur, kf.rgbd, reg.T, "point_to_plane")
+        if not p2p.solved or p2p.fitness < self.cfg.odom_min_fitness:
+            return reg
+        alt = _moved_along(p2p, u, _offset_along(p2p.T, reg.T, u))
+        return alt if self.plausible(alt, guess, tight=True) else reg
 
     def _constrains(self, depth: np.ndarray, free_dir: tuple[float, float]) -> bool:
         """The frame's surfaces constrain the keyframe's direction ``free_dir`` (keyframe

@@ -43,13 +43,25 @@ def _offset_along(T: np.ndarray, ref: np.ndarray, u: tuple[float, float]) -> flo
     return (T[0, 3] - ref[0, 3]) * u[0] + (T[1, 3] - ref[1, 3]) * u[1]
 
 
-def _moved_along(reg: Registration, u: tuple[float, float], d: float) -> Registration:
-    """``reg`` with its position moved back by ``d`` along the unit direction ``u``: the rest
-    of the estimate (the turn, the position across ``u``) as it was."""
-    T = reg.T.copy()
+def _shifted(T: np.ndarray, u: tuple[float, float], d: float) -> np.ndarray:
+    """Pose ``T`` with its position moved back by ``d`` along the unit direction ``u``: the rest
+    (the turn, the position across ``u``) as it was."""
+    T = T.copy()
     T[0, 3] -= d * u[0]
     T[1, 3] -= d * u[1]
-    return Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
+    return T
+
+
+def _moved_along(reg: Registration, u: tuple[float, float], d: float) -> Registration:
+    """``reg`` with its position moved back by ``d`` along the unit direction ``u``."""
+    return Registration(_shifted(reg.T, u, d), reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
+
+
+def _turned(R: np.ndarray, u: tuple[float, float], inverse: bool = False) -> tuple[float, float]:
+    """The planar direction ``u`` rotated by the 2x2 rotation ``R`` (by its inverse with ``inverse``)."""
+    if inverse:
+        return float(R[0, 0] * u[0] + R[1, 0] * u[1]), float(R[0, 1] * u[0] + R[1, 1] * u[1])
+    return float(R[0, 0] * u[0] + R[0, 1] * u[1]), float(R[1, 0] * u[0] + R[1, 1] * u[1])
 
 
 class Tracker:
@@ -174,10 +186,9 @@ class Tracker:
         kf = self.memory[self.ref]
         if self.cfg.odom_degenerate_step_start and kf.free_dir is not None and \
                 self.cfg.odom_degenerate_step_check > 0.0 and self._step_chain is not None:
-            chain = self._chain_at(cur, depth, kf.free_dir)
-            if chain is not None:
-                start = _moved_along(Registration(start, 0.0, 0.0, 0.0, True), kf.free_dir,
-                                     _offset_along(start, chain, kf.free_dir)).T
+            at = self._chain_at(cur, depth, kf.free_dir)
+            if at is not None:
+                start = _shifted(start, kf.free_dir, _offset_along(start, at[0], kf.free_dir))
         method, fallback = kf.method, kf.fallback
         if method == "point_to_plane" and fallback != "none":
             # the keyframe was well constrained, but the view may have turned degenerate since
@@ -224,9 +235,7 @@ class Tracker:
         if kf.free_dir is not None:
             u = kf.free_dir
         else:   # the view's own weakest direction, turned into the keyframe's frame
-            uc = self.methods(depth, self._coarse_step)[3]
-            R = self.T_ref_cur[:2, :2]
-            u = (float(R[0, 0] * uc[0] + R[0, 1] * uc[1]), float(R[1, 0] * uc[0] + R[1, 1] * uc[1]))
+            u = _turned(self.T_ref_cur[:2, :2], self.methods(depth, self._coarse_step)[3])
         p2p = self.odom.register(cur, kf.rgbd, reg.T, "point_to_plane")
         if not p2p.solved or p2p.fitness < self.cfg.odom_min_fitness:
             return reg
@@ -236,8 +245,7 @@ class Tracker:
     def _constrains(self, depth: np.ndarray, free_dir: tuple[float, float]) -> bool:
         """The frame's surfaces constrain the keyframe's direction ``free_dir`` (keyframe
         coordinates) at least Odom/DegenerateStepConstraint (Odom/DegenerateStepCheck)."""
-        R = self.T_ref_cur[:2, :2]
-        u = (float(R[0, 0] * free_dir[0] + R[1, 0] * free_dir[1]), float(R[0, 1] * free_dir[0] + R[1, 1] * free_dir[1]))
+        u = _turned(self.T_ref_cur[:2, :2], free_dir, inverse=True)
         # every other pixel, as the keyframe's own free direction: at the coarse step of the
         # per-frame degeneracy check a far wall at the end of a corridor leaves no normal
         return constraint_along(depth, self.camera, self.odom.T_bc, self.cfg.odom_depth_max, u,
@@ -264,11 +272,10 @@ class Tracker:
         if self._prev_rgbd is None:
             self._step_chain = None
             return reg
-        chain = self._chain_at(cur, depth, free_dir)
-        if chain is None:
+        at = self._chain_at(cur, depth, free_dir)
+        if at is None:
             return reg
-        assert self._frame_ff is not None and self._frame_ff[0] is not None
-        ff = self._frame_ff[0]
+        chain, ff = at
         c = self.cfg
         self._step_next = chain
         d = _offset_along(reg.T, chain, free_dir)
@@ -279,10 +286,11 @@ class Tracker:
         self._step_velocity = ff.T
         return _moved_along(reg, free_dir, d)
 
-    def _chain_at(self, cur, depth: np.ndarray, free_dir: tuple[float, float]) -> np.ndarray | None:
-        """The frame in the reference keyframe by the chain of frame-to-frame steps, where the
-        frame's own surfaces constrain ``free_dir`` and its step from the previous frame
-        (point-to-plane, from the last step; made once a frame) is a good one."""
+    def _chain_at(self, cur, depth: np.ndarray,
+                  free_dir: tuple[float, float]) -> tuple[np.ndarray, Registration] | None:
+        """The frame in the reference keyframe by the chain of frame-to-frame steps, and its step
+        from the previous frame (point-to-plane, from the last step; made once a frame), where the
+        frame's own surfaces constrain ``free_dir`` and that step is a good one."""
         if self._prev_rgbd is None or self._step_chain is None or not self._constrains(depth, free_dir):
             return None
         if self._frame_ff is None:
@@ -292,7 +300,7 @@ class Tracker:
                 ff.out_of_plane <= c.odom_max_out_of_plane and self._within_limits(*planar_delta(ff.T))
             self._frame_ff = (ff if good else None,)
         ff = self._frame_ff[0]
-        return None if ff is None else self._step_chain @ ff.T
+        return None if ff is None else (self._step_chain @ ff.T, ff)
 
     def _corner_start(self, gray: np.ndarray | None, guess: np.ndarray) -> np.ndarray:
         """Odom/GuessCorners: where the dense registration starts, the frame at the corners' step
@@ -318,7 +326,14 @@ class Tracker:
         Odom/GuessCorners), from standing still and from the last motion reversed
         (Odom/GuessReverse), the fallback."""
         start = guess if start is None else start
-        reg = register(start, method)
+        from_start: dict[str, Registration] = {}   # each method registers from ``start`` once
+
+        def at_start(meth: str) -> Registration:
+            if meth not in from_start:
+                from_start[meth] = register(start, meth)
+            return from_start[meth]
+
+        reg = at_start(method)
         moving = not np.array_equal(self.velocity, np.eye(4))
         ok = self.plausible(reg, guess)
         if moving and (not ok or reg.fitness < self._last_fitness - self.cfg.odom_guess_fitness_drop):
@@ -351,13 +366,13 @@ class Tracker:
                 for other in _STRATEGIES:
                     if other == method:
                         continue
-                    alt = register(start, other)
+                    alt = at_start(other)
                     if self.plausible(alt, guess, tight=True) and \
                             alt.fitness > reg.fitness + 0.5 * self.cfg.odom_guess_fitness_drop:
                         reg = alt
         if fallback in ("none", method) or self.plausible(reg, guess, tight=True):
             return reg
-        alt = register(start, fallback)
+        alt = at_start(fallback)
         if self.plausible(alt, guess, tight=True):
             return alt
         if not self.plausible(reg, guess):

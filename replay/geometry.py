@@ -92,3 +92,25 @@ def matrix_from_quaternion(x: float, y: float, z: float, w: float) -> np.ndarray
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
     ])
+
+
+def offset_along(T: np.ndarray, ref: np.ndarray, u: tuple[float, float]) -> float:
+    """How far (m) the position of pose ``T`` lies beyond that of ``ref`` along the unit
+    direction ``u`` (x, y)."""
+    return (T[0, 3] - ref[0, 3]) * u[0] + (T[1, 3] - ref[1, 3]) * u[1]
+
+
+def shifted_along(T: np.ndarray, u: tuple[float, float], d: float) -> np.ndarray:
+    """Pose ``T`` with its position moved back by ``d`` along the unit direction ``u``: the rest
+    (the turn, the position across ``u``) as it was."""
+    T = T.copy()
+    T[0, 3] -= d * u[0]
+    T[1, 3] -= d * u[1]
+    return T
+
+
+def turned(R: np.ndarray, u: tuple[float, float], inverse: bool = False) -> tuple[float, float]:
+    """The planar direction ``u`` rotated by the 2x2 rotation ``R`` (by its inverse with ``inverse``)."""
+    if inverse:
+        return float(R[0, 0] * u[0] + R[1, 0] * u[1]), float(R[0, 1] * u[0] + R[1, 1] * u[1])
+    return float(R[0, 0] * u[0] + R[0, 1] * u[1]), float(R[1, 0] * u[0] + R[1, 1] * u[1])

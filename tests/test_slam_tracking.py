@@ -394,6 +394,56 @@ def test_a_wrong_loop_by_appearance_is_not_closed_until_successive_views_agree(m
     assert worst[2] < 0.05 and loops[2] >= 3  # not closed; the true ones are
 
 
+@pytest.mark.parametrize("budget", [False, True])
+def test_a_loop_down_a_corridor_repairs_the_heading_and_keeps_the_position_along_it(budget):
+    """bench31/31, a closed-loop session (orient, seed 0): looking west down the corridor from
+    16 m, the view matches the start's look-around 5.5 m farther down, facing the same way, so
+    well that PnP and the dense registration put the two views 0.1 m apart.  Both views leave
+    the motion along the corridor unconstrained; across it, and in heading, the match is right.
+    Rebuilt here: the two views and two of the robot's farther down, an estimate right but for
+    the last two keyframes' heading (6 deg off), 240 keyframes of odometry between that match
+    nothing.  Held to the drift budget along the corridor (RGBD/LoopDegenerateBudget), the loops
+    are closed and repair the heading without moving the keyframes along it; without, the loops
+    ask for the 5.5 m and the graph refuses them (in the session, over 190 s of turns, it held
+    them, and the map jumped 5.5 m)."""
+    from recorder.sim.suites import load_scene
+    from replay.slam.graph import ODOM_SIGMA, Edge
+    from replay.slam.odometry import make_rgbd
+
+    start, far = (10.55, 5.54, math.pi), [(16.0, 5.4, math.radians(175)), (16.3, 5.4, math.radians(175))]
+    with World(load_scene("bench31/31"), CAMERA) as w:
+        views = []
+        for p in [start, *far]:
+            assert w.set_pose(*p)
+            views.append(w.render())
+    n = 240
+    blank = (np.zeros_like(views[0][0]), np.zeros_like(views[0][1]))
+    truths = [se2_to_matrix(*start)] + \
+        [se2_to_matrix(start[0] + (far[0][0] - start[0]) * (k + 1) / (n + 1),
+                       start[1] + (far[0][1] - start[1]) * (k + 1) / (n + 1), math.pi) for k in range(n)] + \
+        [se2_to_matrix(*p) for p in far]
+    T0 = np.linalg.inv(truths[0])
+    slam = Slam(apply_overrides(SlamConfig(), [f"RGBD/LoopDegenerateBudget={str(budget).lower()}"]), SLAM_CAMERA)
+    mem = slam.memory
+    for k, (T, (rgb, depth)) in enumerate(zip(truths, [views[0]] + [blank] * n + views[1:])):
+        est = T0 @ T @ (se2_to_matrix(0.0, 0.0, math.radians(6.0)) if k > n else np.eye(4))
+        edge = None if k == 0 else Edge(k - 1, -1, np.linalg.inv(mem.pose(k - 1)) @ est, *ODOM_SIGMA, False)
+        slam._add_keyframe(k * DT_NS, make_rgbd(rgb, depth), rgb, depth, est, edge)
+        if k > n:
+            slam.loops.detect()
+    assert mem[0].free_dir is not None and mem[n + 1].free_dir is not None   # degenerate views
+    errs = []
+    for k in (n + 1, n + 2):
+        x, y, yaw = matrix_to_se2(np.linalg.inv(T0 @ truths[k]) @ mem.pose(k))
+        errs.append((math.hypot(x, y), abs(math.degrees(wrap_angle(yaw)))))
+    if budget:
+        assert slam.loops.n_loop_closures == 2
+        assert all(d < 0.05 and dyaw < 1.0 for d, dyaw in errs)
+    else:
+        assert slam.loops.n_loop_closures == 0
+        assert all(d < 0.01 and dyaw > 5.0 for d, dyaw in errs)
+
+
 @pytest.mark.parametrize("overrides,holds", [([], True), (["Odom/Holonomic=false", "Odom/FeatureArc=false"], True),
                                               (["Odom/FeatureArc=false", "Odom/FeatureCheck=false"], True),
                                               (["Odom/FeatureArc=false", "Odom/FeatureCheck=false",

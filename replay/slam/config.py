@@ -294,6 +294,13 @@ class SlamConfig:
                                           "the first of those it joins (first): a later view's loop that "
                                           "agrees with a pending confirmed one closes it without its own",
                                           key="RGBD/LoopConsistencyReverse", choices=("each", "first"))
+    loop_degenerate_budget: bool = param(False, "an appearance loop between views that leave one direction "
+                                         "of planar motion unconstrained (Odom/MinPlanarConstraint: a "
+                                         "corridor seen along its length) moves the map along that "
+                                         "direction by no more than a proximity loop may (0.05 m + "
+                                         "RGBD/LoopMaxCorrection per metre travelled): beyond it the loop "
+                                         "keeps the estimate's offset along it, and measures the rest",
+                                         absent=False, key="RGBD/LoopDegenerateBudget")
     loop_switches_relocalisation: bool = param(True, "appearance loops confirmed by RGBD/LoopConsistency "
                                                "(2 or more) that the graph cannot hold may switch off "
                                                "one relocalisation between their ends (of the newest "

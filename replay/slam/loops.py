@@ -16,11 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from replay.geometry import delta_between, matrix_to_se2, planar_delta, se2_to_matrix
+from replay.geometry import delta_between, matrix_to_se2, offset_along, planar_delta, se2_to_matrix, turned
 from replay.slam.config import SlamConfig
 from replay.slam.graph import LOOP_SIGMA, RESET_SIGMA, Edge
 from replay.slam.memory import Keyframe, Memory
-from replay.slam.odometry import Registration
+from replay.slam.odometry import Registration, moved_along
 
 
 @dataclass(eq=False)
@@ -99,9 +99,41 @@ class LoopCloser:
             dt, dr = delta_between(pnp, reg.T)   # the images and the geometry must agree
             if dt > 0.3 or dr > math.radians(10.0):
                 continue
-            if self._consistent(new, kid, reg, self._confirmed(new, kid, reg)):
+            confirmed = self._confirmed(new, kid, reg)   # the views' own registration, both ways
+            if c.loop_degenerate_budget:
+                reg = self._within_budget(new, kid, reg)
+            if self._consistent(new, kid, reg, confirmed):
                 return True
         return False
+
+    def _within_budget(self, new: Keyframe, kid: int, reg: Registration) -> Registration:
+        """RGBD/LoopDegenerateBudget: the appearance loop ``kid`` → ``new``, with its position along
+        the direction the old keyframe's view leaves unconstrained (or the new one's, turned into
+        the old one's frame) the estimate's, where the loop would move it farther than the drift
+        budget of a proximity loop.
+
+        bench31/31 (orient, closed loop, seed 0, 76532cb), 198-199 s: looking west down the
+        corridor from 16.3 m, keyframes 257 and 258 matched keyframes 14 and 13 of the start's
+        look-around, 5.7 m farther down the same corridor, facing the same way: PnP and hybrid
+        both put them 0.2 m apart (the truth 5.7 m; the heading, 9 deg, right); the two loops
+        agreed with each other, the graph held them spread over 190 s of odometry, and the map
+        jumped 5.5 m.  Along the corridor neither the walls nor its repeating texture tell the
+        views apart; across it, and in heading, the loop was right (the estimate 11 deg off).
+        Not across a restart (Odom/ResetCountdown), where the estimate's offset measured nothing."""
+        old = self.memory[kid]
+        if old.segment != new.segment:   # across a restart the estimate measured nothing
+            return reg
+        if old.free_dir is not None:
+            u = old.free_dir
+        elif new.free_dir is not None:
+            u = turned(reg.T[:2, :2], new.free_dir)
+        else:
+            return reg
+        guess = np.linalg.inv(self.memory.graph.poses[kid]) @ self.memory.graph.poses[new.id]
+        d = offset_along(reg.T, guess, u)
+        if abs(d) <= 0.05 + self.cfg.loop_max_correction * (new.path_m - old.path_m):
+            return reg
+        return moved_along(reg, u, d)
 
     def _consistent(self, new: Keyframe, kid: int, reg: Registration, confirmed: bool) -> bool:
         """RGBD/LoopConsistency: close the appearance loop ``kid`` → ``new`` with the recent ones

@@ -16,7 +16,7 @@ import open3d as o3d
 import open3d.core as o3c
 
 from replay.camera import PinholeCamera
-from replay.geometry import base_to_camera_optical, matrix_to_se2, se2_to_matrix
+from replay.geometry import base_to_camera_optical, matrix_to_se2, se2_to_matrix, shifted_along
 
 _od = o3d.t.pipelines.odometry
 # Open3D's dense methods, solved by replay.slam.pyramids.multi_scale on numpy-built pyramids
@@ -210,6 +210,11 @@ def _horizontal_normals(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarr
     n /= np.maximum(np.sqrt(np.add.reduce(n * n, axis=1, keepdims=True)), 1e-12)
     nb = n @ T_bc[:3, :3].T
     return nb[:, 0], nb[:, 1], m
+
+
+def moved_along(reg: Registration, u: tuple[float, float], d: float) -> Registration:
+    """``reg`` with its position moved back by ``d`` along the unit direction ``u``."""
+    return Registration(shifted_along(reg.T, u, d), reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
 
 
 def weakest_direction(depth: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray, depth_max: float,

@@ -14,11 +14,12 @@ import math
 import numpy as np
 
 from replay.camera import PinholeCamera
-from replay.geometry import delta_between, matrix_to_se2, planar_delta, se2_to_matrix
+from replay.geometry import (delta_between, matrix_to_se2, offset_along, planar_delta, se2_to_matrix, shifted_along,
+                             turned)
 from replay.slam.config import SlamConfig
 from replay.slam.flow import feature_motion
 from replay.slam.memory import Memory
-from replay.slam.odometry import PLANAR_ICP, Registration, constraint_along, weakest_direction
+from replay.slam.odometry import PLANAR_ICP, Registration, constraint_along, moved_along, weakest_direction
 from replay.slam.photometric import photometric_agreement
 
 _STRATEGIES = ("hybrid", "point_to_plane", "intensity")  # the odometry methods (Odom/Strategy)
@@ -35,33 +36,6 @@ def on_arc(step: np.ndarray) -> np.ndarray:
     """A planar frame-to-frame step with its sideways part replaced by the arc's (y = x tan(yaw / 2))."""
     x, _, yaw = matrix_to_se2(step)
     return se2_to_matrix(x, x * math.tan(0.5 * yaw), yaw)
-
-
-def _offset_along(T: np.ndarray, ref: np.ndarray, u: tuple[float, float]) -> float:
-    """How far (m) the position of pose ``T`` lies beyond that of ``ref`` along the unit
-    direction ``u`` (x, y)."""
-    return (T[0, 3] - ref[0, 3]) * u[0] + (T[1, 3] - ref[1, 3]) * u[1]
-
-
-def _shifted(T: np.ndarray, u: tuple[float, float], d: float) -> np.ndarray:
-    """Pose ``T`` with its position moved back by ``d`` along the unit direction ``u``: the rest
-    (the turn, the position across ``u``) as it was."""
-    T = T.copy()
-    T[0, 3] -= d * u[0]
-    T[1, 3] -= d * u[1]
-    return T
-
-
-def _moved_along(reg: Registration, u: tuple[float, float], d: float) -> Registration:
-    """``reg`` with its position moved back by ``d`` along the unit direction ``u``."""
-    return Registration(_shifted(reg.T, u, d), reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
-
-
-def _turned(R: np.ndarray, u: tuple[float, float], inverse: bool = False) -> tuple[float, float]:
-    """The planar direction ``u`` rotated by the 2x2 rotation ``R`` (by its inverse with ``inverse``)."""
-    if inverse:
-        return float(R[0, 0] * u[0] + R[1, 0] * u[1]), float(R[0, 1] * u[0] + R[1, 1] * u[1])
-    return float(R[0, 0] * u[0] + R[0, 1] * u[1]), float(R[1, 0] * u[0] + R[1, 1] * u[1])
 
 
 class Tracker:
@@ -188,7 +162,7 @@ class Tracker:
                 self.cfg.odom_degenerate_step_check > 0.0 and self._step_chain is not None:
             at = self._chain_at(cur, depth, kf.free_dir)
             if at is not None:
-                start = _shifted(start, kf.free_dir, _offset_along(start, at[0], kf.free_dir))
+                start = shifted_along(start, kf.free_dir, offset_along(start, at[0], kf.free_dir))
         method, fallback = kf.method, kf.fallback
         if method == "point_to_plane" and fallback != "none":
             # the keyframe was well constrained, but the view may have turned degenerate since
@@ -214,7 +188,7 @@ class Tracker:
             # first estimate keeps the motion guess, the rest (the turn, the distance to the
             # wall) is measured
             reg = tried[0]
-            reg = _moved_along(reg, kf.free_dir, _offset_along(reg.T, guess, kf.free_dir))
+            reg = moved_along(reg, kf.free_dir, offset_along(reg.T, guess, kf.free_dir))
         self._step_next = self._step_velocity = None
         if kf.free_dir is not None and self.cfg.odom_degenerate_step_check > 0.0 and \
                 self._step_chain is not None and self.plausible(reg, guess):
@@ -231,21 +205,34 @@ class Tracker:
         0, the guess carrying each frame's error into the next; registered against the same
         keyframes, point-to-plane came within 0.1 deg of the true heading from every start tried
         (the truth, 1 deg off, standing still 12-20 cm back) and slid only along the corridor,
-        which hybrid measures."""
+        which hybrid measures.
+
+        Only where the frame's surfaces constrain the other direction at all
+        (Odom/DegenerateStepConstraint across the free one): with no wall in range, or only the
+        floor, point-to-plane is free both ways.  bench31/26's scripted loop (tools/bench_slam.py), 55.6-66 s, down a corridor
+        whose walls were out of range at the coarse step: the weakest direction came out as
+        none, the pose was point-to-plane's whole, and it stood still for 10 s while the robot
+        drove 2.3 m."""
         if kf.free_dir is not None:
             u = kf.free_dir
+            u_cur = turned(self.T_ref_cur[:2, :2], u, inverse=True)
         else:   # the view's own weakest direction, turned into the keyframe's frame
-            u = _turned(self.T_ref_cur[:2, :2], self.methods(depth, self._coarse_step)[3])
+            u_cur = self.methods(depth, self._coarse_step)[3]
+            u = turned(self.T_ref_cur[:2, :2], u_cur)
+        if u_cur == (0.0, 0.0) or constraint_along(depth, self.camera, self.odom.T_bc, self.cfg.odom_depth_max,
+                                                   (-u_cur[1], u_cur[0]), self._coarse_step) \
+                < self.cfg.odom_degenerate_step_constraint:
+            return reg
         p2p = self.odom.register(cur, kf.rgbd, reg.T, "point_to_plane")
         if not p2p.solved or p2p.fitness < self.cfg.odom_min_fitness:
             return reg
-        alt = _moved_along(p2p, u, _offset_along(p2p.T, reg.T, u))
+        alt = moved_along(p2p, u, offset_along(p2p.T, reg.T, u))
         return alt if self.plausible(alt, guess, tight=True) else reg
 
     def _constrains(self, depth: np.ndarray, free_dir: tuple[float, float]) -> bool:
         """The frame's surfaces constrain the keyframe's direction ``free_dir`` (keyframe
         coordinates) at least Odom/DegenerateStepConstraint (Odom/DegenerateStepCheck)."""
-        u = _turned(self.T_ref_cur[:2, :2], free_dir, inverse=True)
+        u = turned(self.T_ref_cur[:2, :2], free_dir, inverse=True)
         # every other pixel, as the keyframe's own free direction: at the coarse step of the
         # per-frame degeneracy check a far wall at the end of a corridor leaves no normal
         return constraint_along(depth, self.camera, self.odom.T_bc, self.cfg.odom_depth_max, u,
@@ -278,13 +265,13 @@ class Tracker:
         chain, ff = at
         c = self.cfg
         self._step_next = chain
-        d = _offset_along(reg.T, chain, free_dir)
+        d = offset_along(reg.T, chain, free_dir)
         if abs(d) <= c.odom_degenerate_step_check:
             return reg
         # not judged as a step from the previous frame: it moves the frames before it too (the
         # chain is what they were), and the motion from the previous frame is the chain's step
         self._step_velocity = ff.T
-        return _moved_along(reg, free_dir, d)
+        return moved_along(reg, free_dir, d)
 
     def _chain_at(self, cur, depth: np.ndarray,
                   free_dir: tuple[float, float]) -> tuple[np.ndarray, Registration] | None:

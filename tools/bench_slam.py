@@ -1,4 +1,4 @@
-"""Benchmark the SLAM stand-in on scripted closed loops in simulated apartments.
+"""Benchmark SLAM (replay/slam) on scripted closed loops in simulated apartments.
 
 Scenes: three bench31 apartments.  Each scene: a 360° look-around at the start pose, then laps of the largest
 axis-aligned rectangle that fits around the start with clearance, back to the start

@@ -207,22 +207,19 @@ class Tracker:
         (the truth, 1 deg off, standing still 12-20 cm back) and slid only along the corridor,
         which hybrid measures.
 
-        Only where the frame's surfaces constrain the other direction at all
-        (Odom/DegenerateStepConstraint across the free one): with no wall in range, or only the
-        floor, point-to-plane is free both ways.  bench31/26's scripted loop (tools/bench_slam.py), 55.6-66 s, down a corridor
-        whose walls were out of range at the coarse step: the weakest direction came out as
-        none, the pose was point-to-plane's whole, and it stood still for 10 s while the robot
-        drove 2.3 m."""
+        Not where the view leaves no direction to keep (no surface normal at the per-frame
+        check's coarse step): bench31/26's scripted loop (tools/bench_slam.py), 55.6-66 s, down a
+        corridor whose walls were out of range at that step, the pose was point-to-plane's whole,
+        and it stood still for 10 s while the robot drove 2.3 m.  (Asking more, that the view
+        constrain the direction across the free one by Odom/DegenerateStepConstraint, lost most
+        of the rule's gain on the large flats: bench31/22's ATE 0.056 -> 0.137 m.)"""
         if kf.free_dir is not None:
             u = kf.free_dir
-            u_cur = turned(self.T_ref_cur[:2, :2], u, inverse=True)
         else:   # the view's own weakest direction, turned into the keyframe's frame
             u_cur = self.methods(depth, self._coarse_step)[3]
+            if u_cur == (0.0, 0.0):
+                return reg
             u = turned(self.T_ref_cur[:2, :2], u_cur)
-        if u_cur == (0.0, 0.0) or constraint_along(depth, self.camera, self.odom.T_bc, self.cfg.odom_depth_max,
-                                                   (-u_cur[1], u_cur[0]), self._coarse_step) \
-                < self.cfg.odom_degenerate_step_constraint:
-            return reg
         p2p = self.odom.register(cur, kf.rgbd, reg.T, "point_to_plane")
         if not p2p.solved or p2p.fitness < self.cfg.odom_min_fitness:
             return reg

@@ -78,7 +78,8 @@ def test_look_around_map_agrees_with_the_ground_truth(scene, look_around):
 def test_keyframe_poses_of_a_turn_in_place_stay_at_the_start_and_go_round(look_around):
     outs, _, poses = look_around
     assert len(poses) == outs[-1].n_keyframes > 1
-    assert np.array_equal(poses[0], np.eye(4))
+    # the graph's reference node: held, to rounding (Levenberg-Marquardt's update, projected to SE(2))
+    assert np.allclose(poses[0], np.eye(4), rtol=0.0, atol=1e-12)
     assert max(math.hypot(p[0, 3], p[1, 3]) for p in poses) < 0.15
     yaws = sorted(math.degrees(math.atan2(p[1, 0], p[0, 0])) % 360.0 for p in poses)
     gaps = np.diff(yaws + [yaws[0] + 360.0])

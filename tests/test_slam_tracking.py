@@ -251,7 +251,11 @@ def test_turning_in_front_of_a_plain_wall_is_tracked_with_the_degenerate_motion_
                                                    f"Odom/FeatureFallback={str(features).lower()}",
                                                    f"Odom/FeatureCheck={str(features).lower()}",
                                                    f"Odom/PlanarFallback={0.01 if planar else 0}",
-                                                   f"Odom/GuessCorners={str(features).lower()}"]),
+                                                   f"Odom/GuessCorners={str(features).lower()}",
+                                                   # with the prior off, the turn from planes keeps
+                                                   # hybrid's slide: 16 cm on the planar fallback
+                                                   # alone (1 cm at the defaults)
+                                                   "Odom/DegenerateTurnFromPlanes=false"]),
                     SLAM_CAMERA)
         start, outs = _run(w, slam, [Action.LEFT] * 30 + [None])
         lost = sum(o.tracking == Tracking.LOST for o in outs)
@@ -364,7 +368,9 @@ def test_a_wrong_loop_by_appearance_is_not_closed_until_successive_views_agree(m
     matches a look-around keyframe near the start so well that PnP, the dense registration both
     ways and the graph check all pass, and closing it alone pulls the estimate 0.6 m off.  No
     later view confirms that correction; the true loops a few seconds on agree with each other,
-    and closing those keeps the estimate within centimetres."""
+    and closing those keeps the estimate within centimetres.  Both views leave the motion along
+    the corridor unconstrained: held to the drift budget along it (RGBD/LoopDegenerateBudget, the
+    default), the wrong loop moves the map no more than the true ones, closed at once or not."""
     import importlib
 
     from recorder.sim import ground_truth_map
@@ -377,21 +383,30 @@ def test_a_wrong_loop_by_appearance_is_not_closed_until_successive_views_agree(m
     frames = bench.render_sequence(spec, CAMERA, poses)
     T0 = np.linalg.inv(se2_to_matrix(*spec.start))
     worst, loops = {}, {}
-    for k in (1, 2):
-        # the odometry as when the wrong loop was found (from the constant-velocity guess): from the
-        # corners' step (Odom/GuessCorners, the default) the estimate is near enough the truth by
-        # then that the wrong candidate fails the graph check
+    # (RGBD/LoopConsistency, RGBD/LoopDegenerateBudget); the budget at the default's consistency only
+    arms = [(1, False), (2, False)] + ([(1, True)] if reverse == "first" else [])
+    for k, budget in arms:
+        # the odometry as when the wrong loop was found (from the constant-velocity guess, hybrid's
+        # heading): from the corners' step (Odom/GuessCorners) or with point-to-plane's heading
+        # (Odom/DegenerateTurnFromPlanes), both default since, the estimate is near enough the
+        # truth by then that the wrong candidate fails the graph check
         cfg = apply_overrides(SlamConfig(), ["RGBD/LoopByAppearance=true", f"RGBD/LoopConsistency={k}",
-                                             f"RGBD/LoopConsistencyReverse={reverse}", "Odom/GuessCorners=false"])
+                                             f"RGBD/LoopConsistencyReverse={reverse}", "Odom/GuessCorners=false",
+                                             "Odom/DegenerateTurnFromPlanes=false",
+                                             f"RGBD/LoopDegenerateBudget={str(budget).lower()}"])
         slam = Slam(cfg, SLAM_CAMERA)
         errs = []
         for i, (rgb, depth) in enumerate(frames):
             out = slam.step(rgb, depth, i * DT_NS)
             x, y, _ = matrix_to_se2(T0 @ se2_to_matrix(*poses[i]))
             errs.append(math.hypot(x - out.pose2d[0], y - out.pose2d[1]))
-        worst[k], loops[k] = max(errs), out.n_loop_closures
-    assert worst[1] > 0.3                     # the wrong loop, closed at once
-    assert worst[2] < 0.05 and loops[2] >= 3  # not closed; the true ones are
+        worst[k, budget], loops[k, budget] = max(errs), out.n_loop_closures
+    assert worst[1, False] > 0.3                     # the wrong loop, closed at once
+    assert worst[2, False] < 0.05 and loops[2, False] >= 3  # not closed; the true ones are
+    if reverse == "first":
+        # both views look along a corridor: held to the drift budget along it, the wrong loop does
+        # no harm even closed at once
+        assert worst[1, True] < 0.05 and loops[1, True] >= 3
 
 
 @pytest.mark.parametrize("budget", [False, True])
@@ -448,7 +463,8 @@ def test_a_loop_down_a_corridor_repairs_the_heading_and_keeps_the_position_along
                                               (["Odom/FeatureArc=false", "Odom/FeatureCheck=false"], True),
                                               (["Odom/FeatureArc=false", "Odom/FeatureCheck=false",
                                                 "Odom/PlanarFallback=0", "Odom/GuessCorners=false",
-                                                "Odom/GuessFitnessMethods=false"], False)])
+                                                "Odom/GuessFitnessMethods=false",
+                                                "Odom/DegenerateTurnFromPlanes=false"], False)])
 def test_a_turn_in_a_corridor_keeps_its_heading_when_steps_must_be_arcs(overrides, holds):
     """bench31/23, 43.8 s into a recorded session: driving down a corridor, then a 90° turn in
     place.  On the turn's first frames the dense registration trades the turn for a sideways
@@ -459,7 +475,8 @@ def test_a_turn_in_a_corridor_keeps_its_heading_when_steps_must_be_arcs(override
     off: on, the corners check the turn's first frames, and it never gets so far), unless the
     planar fallback (Odom/PlanarFallback, on by default) places the frames every other method
     lost, or the dense registration starts from the corners' step (Odom/GuessCorners), or a frame
-    whose fitness fell is registered with the other methods too (Odom/GuessFitnessMethods)."""
+    whose fitness fell is registered with the other methods too (Odom/GuessFitnessMethods), or
+    the heading is point-to-plane's (Odom/DegenerateTurnFromPlanes)."""
     from recorder.sim.suites import load_scene
 
     with World(load_scene("bench31/23"), CAMERA) as w:
@@ -658,7 +675,8 @@ def _recorded_and_replayed(tmp_path, scene: str, duration: int, override: str):
     defaults of the session traced (Grid/RangeMax 4 m: the grid sees 5 m since, so the agent
     drives another route; the dense registration from the constant-velocity guess and the planar
     fallback's prior on it: Odom/GuessCorners, Odom/FeatureCheckPhotometric and
-    Odom/PlanarFallbackArc are on since), and replayed open loop with ``override``."""
+    Odom/PlanarFallbackArc are on since, as are Odom/DegenerateTurnFromPlanes and
+    RGBD/LoopDegenerateBudget), and replayed open loop with ``override``."""
     from recorder.cli import main as record
     from replay.cli import main as replay
     from replay.metrics.trajectory import trajectory_error
@@ -667,6 +685,7 @@ def _recorded_and_replayed(tmp_path, scene: str, duration: int, override: str):
     assert record(["session", "--scene", scene, "--variant", "orient", "--duration", str(duration), "--seed", "0",
                    "--set", "slam.Grid/RangeMax=4.0", "--set", "slam.Odom/GuessCorners=false",
                    "--set", "slam.Odom/FeatureCheckPhotometric=false", "--set", "slam.Odom/PlanarFallbackArc=false",
+                   "--set", "slam.Odom/DegenerateTurnFromPlanes=false", "--set", "slam.RGBD/LoopDegenerateBudget=false",
                    "-q", "-o", str(log)]) == 0
     assert replay(["slam", str(log), "--set", override, "-o", str(out), "-q"]) == 0
     return trajectory_error(log), trajectory_error(out)
@@ -689,7 +708,8 @@ def test_a_short_turn_after_a_drive_keeps_its_heading_with_the_check_on_turns(tm
 
 
 @pytest.mark.parametrize("overrides,ahead", [(["Odom/DegenerateStepCheck=0"], (0.0, 0.25)), ([], (0.33, 0.7)),
-                                              (["Odom/DegenerateStepStart=true"], (0.55, 0.95))])
+                                              (["Odom/DegenerateStepStart=true", "Odom/DegenerateTurnFromPlanes=false"],
+                                               (0.55, 0.95))])
 def test_a_drive_down_a_corridor_whose_view_repeats_is_not_stopped_short(overrides, ahead):
     """bench31/25, 166.4 s into an oracle recording replayed with SLAM (tools/bench_slam_large.py):
     0.9 m straight down a corridor with plain walls toward a wall 8.4 m ahead.  Against its
@@ -749,7 +769,9 @@ def test_a_turn_in_place_past_one_plain_wall_keeps_track_with_the_planar_fallbac
         dist, dyaw = _error(w, start, outs[-1])
     lost = any(o.tracking == Tracking.LOST for o in outs)
     if holds:
-        assert not lost and dyaw < 2.0 and dist < 0.05
+        # with point-to-plane's heading (Odom/DegenerateTurnFromPlanes) 0.04 deg and 5.1 cm off;
+        # 0.86 deg and 3.6 cm without it
+        assert not lost and dyaw < 2.0 and dist < 0.06
     else:
         assert lost
 
@@ -817,7 +839,8 @@ def test_turns_and_steps_that_alternate_tick_by_tick_keep_the_heading_from_the_c
         assert worst > 3.0
 
 
-@pytest.mark.parametrize("overrides,holds", [(["Odom/PlanarFallbackArc=false"], False), ([], True)])
+@pytest.mark.parametrize("overrides,holds", [(["Odom/PlanarFallbackArc=false", "Odom/DegenerateTurnFromPlanes=false"],
+                                               False), ([], True)])
 def test_turning_in_place_at_a_plain_wall_does_not_slide_sideways_on_the_planar_fallback_s_prior(overrides, holds):
     """bench31/19, orient, seed 0, closed loop (at f38ef5a, Odom/GuessCorners on), 106-113 s: the
     robot drives up to a plain wall and turns left and right in front of it.  Every dense
@@ -843,7 +866,8 @@ def test_turning_in_place_at_a_plain_wall_does_not_slide_sideways_on_the_planar_
         assert dist > 0.5
 
 
-@pytest.mark.parametrize("overrides,holds", [(["Odom/GuessFitnessMethods=false"], False), ([], True)])
+@pytest.mark.parametrize("overrides,holds", [(["Odom/GuessFitnessMethods=false", "Odom/DegenerateTurnFromPlanes=false"],
+                                               False), ([], True)])
 def test_a_turn_after_a_drive_past_a_plain_wall_keeps_its_heading_with_the_other_methods(overrides, holds):
     """bench31/27, the large-flat benchmark's log (oracle-driven, orient, seed 0), 96.1-97.7 s: eleven
     steps forward beside a plain wall, then one 3° turn to the left, then on.  The view is
@@ -862,7 +886,33 @@ def test_a_turn_after_a_drive_past_a_plain_wall_keeps_its_heading_with_the_other
         assert dyaw > 3.0
 
 
-@pytest.mark.parametrize("overrides,holds", [([], False), (["Odom/DegenerateTurnFromPlanes=true"], True)])
+def test_the_turn_from_planes_does_not_stand_still_where_the_view_has_no_surface_to_keep(monkeypatch):
+    """bench31/26's scripted loop (tools/bench_slam.py), 42-66 s: a turn at the loop's far corner,
+    then 4.4 m back down a corridor whose walls are out of range at the per-frame check's coarse
+    step, so the view's weakest direction came out as none.  Odom/DegenerateTurnFromPlanes then
+    took point-to-plane's pose whole, which fits standing still there: the estimate stood still
+    for 10 s and ended 2.4 m short.  Such a view is left to the degenerate strategy."""
+    import importlib
+
+    from recorder.sim import ground_truth_map
+    from recorder.sim.suites import load_scene
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "tools"))
+    bench = importlib.import_module("bench_slam")
+    spec = load_scene("bench31/26")
+    poses = bench.loop_trajectory(spec, ground_truth_map(spec))[420:660]
+    frames = bench.render_sequence(spec, CAMERA, poses)
+    slam = Slam(apply_overrides(SlamConfig(), ["Odom/DegenerateTurnFromPlanes=true", "RGBD/LoopClosure=false"]),
+                SLAM_CAMERA)
+    outs = [slam.step(rgb, depth, k * DT_NS) for k, (rgb, depth) in enumerate(frames)]
+    x, y, yaw = matrix_to_se2(np.linalg.inv(se2_to_matrix(*poses[0])) @ se2_to_matrix(*poses[-1]))
+    assert math.hypot(x, y) > 4.0                       # the drive back down the corridor
+    assert all(o.tracking != Tracking.LOST for o in outs)
+    ex, ey, eyaw = outs[-1].pose2d
+    assert math.hypot(ex - x, ey - y) < 0.05 and abs(math.degrees(wrap_angle(eyaw - yaw))) < 1.0
+
+
+@pytest.mark.parametrize("overrides,holds", [(["Odom/DegenerateTurnFromPlanes=false"], False), ([], True)])
 def test_a_straight_drive_down_a_degenerate_corridor_keeps_its_heading_with_the_turn_from_planes(overrides, holds):
     """bench31/26, the large-flat benchmark's log (oracle-driven, orient, seed 0), 114.5-117 s: two
     steps, a 3° turn and 22 steps straight down a corridor.  The view leaves motion along it
@@ -870,7 +920,7 @@ def test_a_straight_drive_down_a_degenerate_corridor_keeps_its_heading_with_the_
     a frame with the truth at 0 (the guess carries each frame's error into the next): 5.7° off
     here after 2.5 s.  Point-to-plane from hybrid's estimate gets the heading from any start
     there; with the pose from it but for the position along the corridor
-    (Odom/DegenerateTurnFromPlanes, off by default) the heading holds."""
+    (Odom/DegenerateTurnFromPlanes, on by default) the heading holds."""
     actions = {"F": Action.FORWARD, "L": Action.LEFT}
     dist, dyaw, outs = _drive("bench31/26", 5.3525, 5.7858, 179.504,
                               [actions[c] for c in "FFLFFFFFFFFFFFFFFFFFFFFFF"] + [None], overrides)

@@ -105,13 +105,14 @@ class SlamConfig:
                                              "the basin it starts in; off: the scripted loops' drift "
                                              "doubled, docs/slam.md)",
                                              absent=False, key="Odom/DegenerateStepStart")
-    odom_degenerate_turn_from_planes: bool = param(False, "where Odom/DegenerateStrategy led on a view that leaves "
+    odom_degenerate_turn_from_planes: bool = param(True, "where Odom/DegenerateStrategy led on a view that leaves "
                                                    "one direction of planar motion unconstrained, the frame is "
                                                    "also registered point-to-plane from its estimate, and takes "
                                                    "that pose but for its position along the direction, which "
                                                    "keeps the degenerate strategy's: point-to-plane gets the "
                                                    "heading there from any start, hybrid keeps part of the "
-                                                   "error it starts with",
+                                                   "error it starts with (not on a view with no surface normal "
+                                                   "in range: point-to-plane stands still there)",
                                                    absent=False, key="Odom/DegenerateTurnFromPlanes")
     odom_degenerate_step_constraint: float = param(0.02, "Odom/DegenerateStepCheck: how well (0-1, as "
                                                    "Odom/MinPlanarConstraint) the frame's surfaces must "
@@ -294,7 +295,7 @@ class SlamConfig:
                                           "the first of those it joins (first): a later view's loop that "
                                           "agrees with a pending confirmed one closes it without its own",
                                           key="RGBD/LoopConsistencyReverse", choices=("each", "first"))
-    loop_degenerate_budget: bool = param(False, "an appearance loop between views that leave one direction "
+    loop_degenerate_budget: bool = param(True, "an appearance loop between views that leave one direction "
                                          "of planar motion unconstrained (Odom/MinPlanarConstraint: a "
                                          "corridor seen along its length) moves the map along that "
                                          "direction by no more than a proximity loop may (0.05 m + "

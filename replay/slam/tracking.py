@@ -164,12 +164,14 @@ class Tracker:
             if at is not None:
                 start = shifted_along(start, kf.free_dir, offset_along(start, at[0], kf.free_dir))
         method, fallback = kf.method, kf.fallback
+        view: tuple[str, str, float, tuple[float, float]] | None = None   # the view's own methods()
         if method == "point_to_plane" and fallback != "none":
             # the keyframe was well constrained, but the view may have turned degenerate since
             # (driving into a corridor), where even standing still fits and the estimate stalls:
             # then the degenerate strategy leads, and point-to-plane, which still gets turns
             # right there, is its fallback
-            if self.methods(depth, self._coarse_step)[0] != method:
+            view = self.methods(depth, self._coarse_step)
+            if view[0] != method:
                 method, fallback = self.cfg.odom_degenerate_strategy, method
         self._method = method
         tried: list[Registration] = []
@@ -181,7 +183,7 @@ class Tracker:
         reg = self._track_methods(register, guess, method, fallback, start)
         if self.cfg.odom_degenerate_turn_from_planes and method == self.cfg.odom_degenerate_strategy \
                 and method != "point_to_plane" and reg.solved and self.plausible(reg, guess):
-            reg = self._turn_from_planes(cur, depth, kf, reg, guess)
+            reg = self._turn_from_planes(cur, depth, kf, reg, guess, view)
         if kf.free_dir is not None and tried[0].solved and not self.plausible(reg, guess):
             # Odom/DegenerateMotionPrior: the keyframe's surfaces leave one direction of planar
             # motion unobserved (a plain wall ahead) and the estimate slid along it: there the
@@ -195,7 +197,8 @@ class Tracker:
             reg = self._check_degenerate_step(cur, depth, reg, guess, kf.free_dir)
         return reg
 
-    def _turn_from_planes(self, cur, depth: np.ndarray, kf, reg: Registration, guess: np.ndarray) -> Registration:
+    def _turn_from_planes(self, cur, depth: np.ndarray, kf, reg: Registration, guess: np.ndarray,
+                          view: tuple[str, str, float, tuple[float, float]] | None = None) -> Registration:
         """Odom/DegenerateTurnFromPlanes: ``reg`` (the degenerate strategy's estimate on a view
         that leaves one direction of planar motion unconstrained) with everything but its
         position along that direction from point-to-plane started at it.
@@ -212,11 +215,13 @@ class Tracker:
         corridor whose walls were out of range at that step, the pose was point-to-plane's whole,
         and it stood still for 10 s while the robot drove 2.3 m.  (Asking more, that the view
         constrain the direction across the free one by Odom/DegenerateStepConstraint, lost most
-        of the rule's gain on the large flats: bench31/22's ATE 0.056 -> 0.137 m.)"""
+        of the rule's gain on the large flats: bench31/22's ATE 0.056 -> 0.137 m.)
+
+        ``view``: this frame's :meth:`methods` at the coarse step, where :meth:`track` has it."""
         if kf.free_dir is not None:
             u = kf.free_dir
         else:   # the view's own weakest direction, turned into the keyframe's frame
-            u_cur = self.methods(depth, self._coarse_step)[3]
+            u_cur = (view or self.methods(depth, self._coarse_step))[3]
             if u_cur == (0.0, 0.0):
                 return reg
             u = turned(self.T_ref_cur[:2, :2], u_cur)

@@ -22,6 +22,9 @@ CAMERA = PinholeCamera.from_hfov(160, 120, 90.0)
 # (W - 1) / 2 (measured: depth reprojection residuals drop 7x with it).  SLAM gets the
 # camera the images really have.
 SLAM_CAMERA = dataclasses.replace(CAMERA, cx=CAMERA.cx + 0.5)
+# The corners as they were before GFTT/QualityLevel 0.001 and Odom/DegenerateCorners (both the
+# defaults since): tests about a fault those two also mend set them back, so that the fault shows.
+OLD_CORNERS = ["GFTT/QualityLevel=0.01", "Odom/DegenerateCorners=false"]
 
 
 @pytest.fixture(scope="module")
@@ -634,7 +637,8 @@ def test_consistent_loops_switch_off_a_wrong_relocalisation_the_graph_cannot_hol
             assert abs(math.degrees(wrap_angle(yaw))) > wrong_deg - 1.0
 
 
-@pytest.mark.parametrize("overrides,holds", [(["Odom/GuessReverse=1"], True), ([], False)])
+@pytest.mark.parametrize("overrides,holds", [(["Odom/GuessReverse=1", *OLD_CORNERS], True), (OLD_CORNERS, False),
+                                             ([], True)])
 def test_a_turn_that_reverses_after_the_look_around_keeps_the_heading_with_the_reversed_guess(overrides, holds):
     """bench31/27 from its start: the 360° look-around to the left, then the path follower turns
     right.  The constant-velocity guess is then a left step for a right one, twice the step off,
@@ -642,7 +646,8 @@ def test_a_turn_that_reverses_after_the_look_around_keeps_the_heading_with_the_r
     -0.2° for -3° each, and 5.5° of heading were lost for good (the recorded session, SLAM, seed 0,
     12.1 s).  Registered from the last motion reversed as well (Odom/GuessReverse 1°), the turn is
     measured.  The option is off by default (closed loop it lost coverage, docs/slam.md); off, the
-    estimate is the old one."""
+    estimate is the old one.  The corners of GFTT/QualityLevel 0.001 (the default since) measure
+    the turn as well, and the dense registration starts from them (Odom/GuessCorners)."""
     from recorder.sim.suites import load_scene
 
     L, R, F = Action.LEFT, Action.RIGHT, Action.FORWARD
@@ -675,8 +680,9 @@ def _recorded_and_replayed(tmp_path, scene: str, duration: int, override: str):
     defaults of the session traced (Grid/RangeMax 4 m: the grid sees 5 m since, so the agent
     drives another route; the dense registration from the constant-velocity guess and the planar
     fallback's prior on it: Odom/GuessCorners, Odom/FeatureCheckPhotometric and
-    Odom/PlanarFallbackArc are on since, as are Odom/DegenerateTurnFromPlanes and
-    RGBD/LoopDegenerateBudget), and replayed open loop with ``override``."""
+    Odom/PlanarFallbackArc are on since, as are Odom/DegenerateTurnFromPlanes,
+    RGBD/LoopDegenerateBudget, GFTT/QualityLevel 0.001 and Odom/DegenerateCorners), and replayed
+    open loop with ``override``."""
     from recorder.cli import main as record
     from replay.cli import main as replay
     from replay.metrics.trajectory import trajectory_error
@@ -686,7 +692,7 @@ def _recorded_and_replayed(tmp_path, scene: str, duration: int, override: str):
                    "--set", "slam.Grid/RangeMax=4.0", "--set", "slam.Odom/GuessCorners=false",
                    "--set", "slam.Odom/FeatureCheckPhotometric=false", "--set", "slam.Odom/PlanarFallbackArc=false",
                    "--set", "slam.Odom/DegenerateTurnFromPlanes=false", "--set", "slam.RGBD/LoopDegenerateBudget=false",
-                   "-q", "-o", str(log)]) == 0
+                   *(a for o in OLD_CORNERS for a in ("--set", f"slam.{o}")), "-q", "-o", str(log)]) == 0
     assert replay(["slam", str(log), "--set", override, "-o", str(out), "-q"]) == 0
     return trajectory_error(log), trajectory_error(out)
 
@@ -707,9 +713,11 @@ def test_a_short_turn_after_a_drive_keeps_its_heading_with_the_check_on_turns(tm
     assert fixed.yaw_err_deg_max < 3.5
 
 
-@pytest.mark.parametrize("overrides,ahead", [(["Odom/DegenerateStepCheck=0"], (0.0, 0.25)), ([], (0.33, 0.7)),
-                                              (["Odom/DegenerateStepStart=true", "Odom/DegenerateTurnFromPlanes=false"],
-                                               (0.55, 0.95))])
+@pytest.mark.parametrize("overrides,ahead", [(["Odom/DegenerateStepCheck=0", *OLD_CORNERS], (0.0, 0.25)),
+                                              (OLD_CORNERS, (0.33, 0.7)),
+                                              (["Odom/DegenerateStepStart=true", "Odom/DegenerateTurnFromPlanes=false",
+                                                *OLD_CORNERS], (0.55, 0.95)),
+                                              ([], (0.8, 1.0))])
 def test_a_drive_down_a_corridor_whose_view_repeats_is_not_stopped_short(overrides, ahead):
     """bench31/25, 166.4 s into an oracle recording replayed with SLAM (tools/bench_slam_large.py):
     0.9 m straight down a corridor with plain walls toward a wall 8.4 m ahead.  Against its
@@ -722,7 +730,9 @@ def test_a_drive_down_a_corridor_whose_view_repeats_is_not_stopped_short(overrid
     Odom/GuessCorners: one frame's registration fell into the far basin there, from a start 2 mm
     from this one's).  Started from the chain along the corridor as well (Odom/DegenerateStepStart,
     off by default: the scripted loops' drift doubled), each registration settles in the chain's
-    basin: 0.61 m."""
+    basin: 0.61 m.  (These three with the corners as they were; with the walls' faint corners
+    giving the position along the corridor, GFTT/QualityLevel 0.001 and Odom/DegenerateCorners,
+    the defaults since: 0.88 m.)"""
     from recorder.sim.suites import load_scene
 
     with World(load_scene("bench31/25"), CAMERA) as w:
@@ -866,8 +876,8 @@ def test_turning_in_place_at_a_plain_wall_does_not_slide_sideways_on_the_planar_
         assert dist > 0.5
 
 
-@pytest.mark.parametrize("overrides,holds", [(["Odom/GuessFitnessMethods=false", "Odom/DegenerateTurnFromPlanes=false"],
-                                               False), ([], True)])
+@pytest.mark.parametrize("overrides,holds", [(["Odom/GuessFitnessMethods=false", "Odom/DegenerateTurnFromPlanes=false",
+                                                *OLD_CORNERS], False), ([], True)])
 def test_a_turn_after_a_drive_past_a_plain_wall_keeps_its_heading_with_the_other_methods(overrides, holds):
     """bench31/27, the large-flat benchmark's log (oracle-driven, orient, seed 0), 96.1-97.7 s: eleven
     steps forward beside a plain wall, then one 3° turn to the left, then on.  The view is
@@ -912,7 +922,27 @@ def test_the_turn_from_planes_does_not_stand_still_where_the_view_has_no_surface
     assert math.hypot(ex - x, ey - y) < 0.05 and abs(math.degrees(wrap_angle(eyaw - yaw))) < 1.0
 
 
-@pytest.mark.parametrize("overrides,holds", [(["Odom/DegenerateTurnFromPlanes=false"], False), ([], True)])
+@pytest.mark.parametrize("overrides,holds", [(OLD_CORNERS, False), ([], True)])
+def test_a_drive_down_a_corridor_with_its_far_end_out_of_range_keeps_its_position_by_the_corners(overrides, holds):
+    """bench31/27, the large-flat benchmark's log (oracle-driven, orient, seed 0), 141.5-149.6 s: 2 m
+    east down a narrow corridor with plain walls, its far end 9.8 m off, with eight 3 deg turns on
+    the way.  Only texture measures the motion along it: hybrid measured -3.5 to +5 cm for each
+    2.5 cm step and the estimate fell about a metre behind.  With the walls' faint corners
+    (GFTT/QualityLevel 0.001; at 0.01 too few to track) giving the position along the corridor
+    (Odom/DegenerateCorners) it stays within 15 cm."""
+    actions = {"F": Action.FORWARD, "L": Action.LEFT, "R": Action.RIGHT}
+    seq = "FFFFFFFFFFFFFRRRFFFLLFFFFRRRFFFFFFFFFLLLFRRRFFFFFFFFFFFFFFFFFFFFFFFFFFFFFFFFFFFFF"
+    dist, dyaw, outs = _drive("bench31/27", 0.9776, 3.9830, 15.134, [actions[c] for c in seq] + [None],
+                              overrides + ["RGBD/LoopClosure=false"])
+    assert all(o.tracking != Tracking.LOST for o in outs)
+    if holds:
+        assert dist < 0.15 and dyaw < 1.0
+    else:
+        assert dist > 0.5
+
+
+@pytest.mark.parametrize("overrides,holds", [(["Odom/DegenerateTurnFromPlanes=false", *OLD_CORNERS], False),
+                                             ([], True)])
 def test_a_straight_drive_down_a_degenerate_corridor_keeps_its_heading_with_the_turn_from_planes(overrides, holds):
     """bench31/26, the large-flat benchmark's log (oracle-driven, orient, seed 0), 114.5-117 s: two
     steps, a 3° turn and 22 steps straight down a corridor.  The view leaves motion along it

@@ -114,6 +114,23 @@ class SlamConfig:
                                                    "error it starts with (not on a view with no surface normal "
                                                    "in range: point-to-plane stands still there)",
                                                    absent=False, key="Odom/DegenerateTurnFromPlanes")
+    odom_degenerate_corners: bool = param(True, "on a frame whose keyframe (or, where Odom/DegenerateStrategy "
+                                          "led, whose own view) leaves one direction of planar motion "
+                                          "unconstrained, the position along it is the corners' step from "
+                                          "the previous frame's (Odom/FeatureCheck's corners), where the "
+                                          "dense estimate and that step are plausible: along a corridor "
+                                          "whose far end is out of range only texture measures the motion",
+                                          absent=False, key="Odom/DegenerateCorners")
+    odom_degenerate_corners_rotation: float = param(0.25, "Odom/DegenerateCorners: largest difference (deg) "
+                                                   "between the corners' turn and the dense estimate's for their "
+                                                   "step to be taken (on a turn in place the corners trade "
+                                                   "turn for sideways motion)", key="Odom/DegenerateCornersRotation",
+                                                   range=(0.0, 180.0))
+    odom_degenerate_corners_translation: float = param(0.005, "Odom/DegenerateCorners: the corners' step is taken "
+                                                      "only where it and the dense estimate's differ by more than "
+                                                      "this (m) along the direction (elsewhere the dense one is "
+                                                      "kept: the corners' forward steps come out about 5 % short)",
+                                                      key="Odom/DegenerateCornersTranslation", range=(0.0, None))
     odom_degenerate_step_constraint: float = param(0.02, "Odom/DegenerateStepCheck: how well (0-1, as "
                                                    "Odom/MinPlanarConstraint) the frame's surfaces must "
                                                    "constrain the keyframe's unconstrained direction (a wall "
@@ -234,6 +251,11 @@ class SlamConfig:
                                    range=(3, 101))
     vis_flow_max_level: int = param(2, "pyramid levels of that tracking above the image",
                                     key="Vis/CorFlowMaxLevel", range=(0, 8))
+    gftt_quality_level: float = param(0.001, "Shi–Tomasi corners tracked from frame to frame (Odom/FeatureFallback, "
+                                      "Odom/FeatureCheck, Odom/GuessCorners): the weakest kept, as a share "
+                                      "of the image's strongest corner response (RTAB-Map's default; at 0.01 "
+                                      "a plain wall's faint texture gives too few)", key="GFTT/QualityLevel",
+                                      range=(1e-6, 1.0), absent=0.01)
     index_shortlist: int = param(8, "loop and relocalisation candidates by appearance: the keyframes "
                                  "the place index of ORB descriptor chunks votes most for "
                                  "(replay/slam/places.py), this many, are matched in full (0: every "

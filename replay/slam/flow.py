@@ -22,7 +22,8 @@ from replay.geometry import matrix_to_se2, se2_to_matrix
 def feature_motion(prev_gray: np.ndarray, prev_depth: np.ndarray, gray: np.ndarray, camera: PinholeCamera,
                    T_bc: np.ndarray, init: np.ndarray, max_corners: int, min_inliers: int,
                    reproj_error: float, holonomic: bool = True, win_size: int = 15,
-                   max_level: int = 2, depth_edge: float = 0.0) -> tuple[np.ndarray | None, int]:
+                   max_level: int = 2, depth_edge: float = 0.0,
+                   quality_level: float = 0.01) -> tuple[np.ndarray | None, int]:
     """Planar pose (4×4) of the current base_link in the previous one, or None.
 
     Args:
@@ -36,6 +37,7 @@ def feature_motion(prev_gray: np.ndarray, prev_depth: np.ndarray, gray: np.ndarr
         holonomic: False for a differential drive: the step is an arc, solved for its forward
             part and its turn alone (y = x tan(yaw / 2)).
         win_size, max_level: the Lucas–Kanade window (px) and pyramid levels above the image.
+        quality_level: the weakest corner detected, as a share of the strongest one's response.
         depth_edge: corners whose 5×5 neighbourhood's depths span more than this fraction of
             their own depth are left out (0: none).
 
@@ -45,7 +47,7 @@ def feature_motion(prev_gray: np.ndarray, prev_depth: np.ndarray, gray: np.ndarr
         sideways step look alike to a 6-DoF solve, which trades one for the other and for
         motion the robot cannot make (up, down, tilting); three degrees of freedom cannot.
     """
-    pts = cv2.goodFeaturesToTrack(prev_gray, maxCorners=max_corners, qualityLevel=0.01, minDistance=5,
+    pts = cv2.goodFeaturesToTrack(prev_gray, maxCorners=max_corners, qualityLevel=quality_level, minDistance=5,
                                   blockSize=5)
     if pts is None or len(pts) < min_inliers:
         return None, 0

@@ -88,6 +88,7 @@ class Tracker:
         self._period = max(period_ns, 0) * 1e-9
         self._frame_step = None
         self._frame_ff = None
+        self._free_u: tuple[float, float] | None = None   # this frame's unconstrained direction (keyframe)
 
     def end(self, gray: np.ndarray | None, depth: np.ndarray, rgbd=None, tracked: bool = False) -> None:
         """The frame is done: it is the previous one for Odom/FeatureFallback, and, ``tracked``
@@ -174,6 +175,9 @@ class Tracker:
             if view[0] != method:
                 method, fallback = self.cfg.odom_degenerate_strategy, method
         self._method = method
+        self._free_u = kf.free_dir
+        if self._free_u is None and view is not None and view[0] != kf.method and view[3] != (0.0, 0.0):
+            self._free_u = turned(self.T_ref_cur[:2, :2], view[3])
         tried: list[Registration] = []
 
         def register(init: np.ndarray, meth: str) -> Registration:
@@ -433,6 +437,8 @@ class Tracker:
         if step is None:
             return reg
 
+        if c.odom_degenerate_corners and self._free_u is not None:
+            reg = self._degenerate_corners(reg, step, guess, self._free_u)
         limit = math.radians(c.odom_feature_check_rotation)
         if c.odom_feature_check_turn > 0.0 and planar_delta(step)[1] >= limit:
             # Odom/FeatureCheckTurn: the corners turned more than the check's own limit, which is no
@@ -462,6 +468,34 @@ class Tracker:
                     self.n_feature_steps += 1
                     reg = corners
         return self._check_drift(cur, reg, guess)
+
+    def _degenerate_corners(self, reg: Registration, step: np.ndarray, guess: np.ndarray,
+                            u: tuple[float, float]) -> Registration:
+        """Odom/DegenerateCorners: ``reg`` with its position along the unconstrained direction ``u``
+        (keyframe coordinates) that of the frame at the corners' ``step`` from the previous one.
+
+        bench31/27 (the large-flat benchmark's log), 141.6-149.5 s: driving east down a narrow
+        corridor with plain walls and its far end 9.8 m off (beyond Odom/DepthMax), hybrid measured
+        -3.5 to +5.0 cm for each 2.5 cm step, and +3.5 cm for each 3 deg turn in place; the
+        estimate fell 1.0 m behind in 8 s, the heading within 0.1 deg.  The corners on the walls'
+        faint mottling (GFTT/QualityLevel 0.001) measured those steps to 0.12 cm on average,
+        0.64 cm at worst (222 frames of that corridor).
+
+        Not where the corners' turn differs from the dense estimate's by more than
+        Odom/DegenerateCornersRotation: turning in place in bench31/23 at 50.1-50.4 s, the corners
+        measured -2.55 and -1.93 deg for 3 deg turns, with 3 and 15 cm of motion that was not
+        there (the dense turn: 3.00 deg), and the frame taken there was lost.  Nor where the two
+        steps differ by Odom/DegenerateCornersTranslation or less: the corners' forward steps come
+        out short, by 0.11-0.13 cm a 2.5 cm step on average in bench31/20 and /27, and taken on
+        every frame they put bench31/20's estimate 0.1 m behind along 3 m of corridor."""
+        c = self.cfg
+        at = self.T_ref_cur @ step
+        turn = abs(delta_between(np.linalg.inv(self.T_ref_cur) @ reg.T, step)[1])
+        d = offset_along(reg.T, at, u)
+        if turn > math.radians(c.odom_degenerate_corners_rotation) or abs(d) <= c.odom_degenerate_corners_translation:
+            return reg
+        moved = moved_along(reg, u, d)
+        return moved if self.plausible(moved, guess) else reg
 
     def _agrees_as_well(self, a: Registration, b: Registration, rgb: np.ndarray, depth: np.ndarray, kf) -> bool:
         """The view agrees with keyframe ``kf`` photometrically at least as well at ``a`` as at
@@ -514,7 +548,7 @@ class Tracker:
                                  c.vis_pnp_reprojection_error,
                                  holonomic=c.odom_holonomic and not c.odom_feature_arc,
                                  win_size=c.vis_flow_win_size, max_level=c.vis_flow_max_level,
-                                 depth_edge=c.odom_feature_depth_edge)
+                                 depth_edge=c.odom_feature_depth_edge, quality_level=c.gftt_quality_level)
         return step
 
     def _corner_registration(self, step: np.ndarray, guess: np.ndarray) -> Registration | None:

@@ -176,8 +176,8 @@ class Tracker:
                 method, fallback = self.cfg.odom_degenerate_strategy, method
         self._method = method
         self._free_u = kf.free_dir
-        if self._free_u is None and view is not None and view[0] != kf.method and view[3] != (0.0, 0.0):
-            self._free_u = turned(self.T_ref_cur[:2, :2], view[3])
+        if self._free_u is None and view is not None and view[0] != kf.method:
+            self._free_u = self._view_free_direction(view)
         tried: list[Registration] = []
 
         def register(init: np.ndarray, meth: str) -> Registration:
@@ -222,18 +222,21 @@ class Tracker:
         of the rule's gain on the large flats: bench31/22's ATE 0.056 -> 0.137 m.)
 
         ``view``: this frame's :meth:`methods` at the coarse step, where :meth:`track` has it."""
-        if kf.free_dir is not None:
-            u = kf.free_dir
-        else:   # the view's own weakest direction, turned into the keyframe's frame
-            u_cur = (view or self.methods(depth, self._coarse_step))[3]
-            if u_cur == (0.0, 0.0):
-                return reg
-            u = turned(self.T_ref_cur[:2, :2], u_cur)
+        u = kf.free_dir if kf.free_dir is not None else \
+            self._view_free_direction(view or self.methods(depth, self._coarse_step))
+        if u is None:
+            return reg
         p2p = self.odom.register(cur, kf.rgbd, reg.T, "point_to_plane")
         if not p2p.solved or p2p.fitness < self.cfg.odom_min_fitness:
             return reg
         alt = moved_along(p2p, u, offset_along(p2p.T, reg.T, u))
         return alt if self.plausible(alt, guess, tight=True) else reg
+
+    def _view_free_direction(self, view: tuple[str, str, float, tuple[float, float]]) -> tuple[float, float] | None:
+        """The weakest direction of a view's :meth:`methods`, turned into the reference keyframe's
+        frame, or None where the view has no surface normal in range (direction (0, 0))."""
+        u = view[3]
+        return None if u == (0.0, 0.0) else turned(self.T_ref_cur[:2, :2], u)
 
     def _constrains(self, depth: np.ndarray, free_dir: tuple[float, float]) -> bool:
         """The frame's surfaces constrain the keyframe's direction ``free_dir`` (keyframe

@@ -334,6 +334,12 @@ class SlamConfig:
                                key="RGBD/LoopClosure")
     detection_rate: float = param(1.0, "map update rate (Hz, simulated time)",
                                   key="Rtabmap/DetectionRate", range=(0.01, 100.0))
+    detection_thread: bool = param(True, "the loop detection of a map update runs on a second thread "
+                                   "beside the next frame's tracking registrations, as RTAB-Map's "
+                                   "mapping runs beside its odometry; a loop it closes moves the pose "
+                                   "from that next frame on, and the map from the next map update "
+                                   "(false: both on the update's own frame)",
+                                   absent=False, key="Rtabmap/DetectionThread")
     # -- occupancy grid --------------------------------------------------------------------------
     grid_cell_size: float = param(0.05, "occupancy grid cell size (m)", key="Grid/CellSize",
                                   range=(0.01, 1.0))

@@ -12,6 +12,9 @@ returns within a pixel), lifted to 3D by the previous depth, and solved by PnP R
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import cv2
 import numpy as np
 
@@ -51,12 +54,7 @@ def feature_motion(prev_gray: np.ndarray, prev_depth: np.ndarray, gray: np.ndarr
                                   blockSize=5)
     if pts is None or len(pts) < min_inliers:
         return None, 0
-    win, level = (win_size, win_size), max_level
-    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.01)
-    nxt, st, _ = cv2.calcOpticalFlowPyrLK(prev_gray, gray, pts, np.empty_like(pts), winSize=win, maxLevel=level,
-                                          criteria=crit)
-    back, st_b, _ = cv2.calcOpticalFlowPyrLK(gray, prev_gray, nxt, np.empty_like(nxt), winSize=win,
-                                             maxLevel=level, criteria=crit)
+    nxt, st, back, st_b = track_both_ways(prev_gray, gray, pts, win_size, max_level)
     p0, p1 = pts.reshape(-1, 2), nxt.reshape(-1, 2)
     ok = (st.ravel() == 1) & (st_b.ravel() == 1) & (np.linalg.norm(back.reshape(-1, 2) - p0, axis=1) < 1.0)
     h, w = prev_depth.shape
@@ -89,6 +87,52 @@ def feature_motion(prev_gray: np.ndarray, prev_depth: np.ndarray, gray: np.ndarr
     if n < min_inliers:
         return None, n
     return se2_to_matrix(*x), n
+
+
+def _track_both_ways(prev_gray: np.ndarray, gray: np.ndarray, pts: np.ndarray, win_size: int,
+                     max_level: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Pyramidal Lucas–Kanade from ``prev_gray`` into ``gray`` and back: (tracked, status, tracked
+    back, status back)."""
+    win = (win_size, win_size)
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.01)
+    nxt, st, _ = cv2.calcOpticalFlowPyrLK(prev_gray, gray, pts, np.empty_like(pts), winSize=win,
+                                          maxLevel=max_level, criteria=crit)
+    back, st_b, _ = cv2.calcOpticalFlowPyrLK(gray, prev_gray, nxt, np.empty_like(nxt), winSize=win,
+                                             maxLevel=max_level, criteria=crit)
+    return nxt, st, back, st_b
+
+
+_POOL: list[tuple[int, ThreadPoolExecutor]] = []   # (process, the second core's worker), made on first use
+_SPLIT_MIN = 64                        # fewer corners than this are tracked in one piece
+
+
+def track_both_ways(prev_gray: np.ndarray, gray: np.ndarray, pts: np.ndarray, win_size: int,
+                    max_level: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_track_both_ways`, the corners' second half tracked on a second core where there is one.
+
+    Lucas–Kanade tracks each corner on its own in the two images' pyramids, which depend on the
+    images and the window alone, so the halves' results are those of one call, bit for bit
+    (OpenCV runs one thread here, replay.slam.odometry.pin_threads; its call releases the GIL).
+    At 160x120 the two directions take about 10 ms a frame for the 270 corners GFTT/QualityLevel
+    0.001 finds, a third of a closed-loop step."""
+    n = len(pts)
+    if n < _SPLIT_MIN or _cores() < 2:
+        return _track_both_ways(prev_gray, gray, pts, win_size, max_level)
+    if not _POOL or _POOL[0][0] != os.getpid():   # none yet, or this is a forked child: its own
+        _POOL[:] = [(os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="vslam-corners"))]
+    k = n // 2
+    later = _POOL[0][1].submit(_track_both_ways, prev_gray, gray, pts[k:], win_size, max_level)
+    first = _track_both_ways(prev_gray, gray, pts[:k], win_size, max_level)
+    second = later.result()
+    return tuple(np.concatenate([a, b]) for a, b in zip(first, second))  # type: ignore[return-value]
+
+
+def _cores() -> int:
+    """CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:   # not on Linux
+        return os.cpu_count() or 1
 
 
 def _project(x: np.ndarray, base: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ out-of-plane part of the raw 6-DoF estimate as a plausibility measure.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,8 +79,10 @@ class Odometry:
         self.T_bc = base_to_camera_optical(mount_height)
         self.T_cb = np.linalg.inv(self.T_bc)
         self.method = strategy
-        self._pyramids: dict[int, tuple[object, object]] = {}
-        self._frames: dict[int, tuple[object, object]] = {}
+        # made-once values of the frames registered (their pyramids), per thread: a loop detection
+        # may run beside the tracking (Rtabmap/DetectionThread), and the values fill themselves in
+        # as they are read (replay.slam.pyramids.Level)
+        self._local = threading.local()
         self.depth_max = float(depth_max)
         self.criteria = [_od.OdometryConvergenceCriteria(int(n)) for n in iterations]
         self.fallback_criteria = [_od.OdometryConvergenceCriteria(int(n))
@@ -125,15 +128,23 @@ class Odometry:
         """The frame's numpy-built pyramid for Open3D's methods (replay.slam.pyramids)."""
         from replay.slam.pyramids import FramePyramid
 
-        return _cached(self._frames, rgbd, lambda: FramePyramid(
+        return _cached(self._store("frames"), rgbd, lambda: FramePyramid(
             rgbd.color.as_tensor().numpy(), rgbd.depth.as_tensor().numpy()[..., 0], self.camera.K,
             self.depth_max, self._levels, self.depth_outlier))
+
+    def _store(self, name: str) -> dict:
+        """This thread's store ``name`` of values made from frames (:func:`_cached`)."""
+        store = getattr(self._local, name, None)
+        if store is None:
+            store = {}
+            setattr(self._local, name, store)
+        return store
 
     def _pyramid(self, rgbd: o3d.t.geometry.RGBDImage, levels: int):
         """The frame's gray and depth pyramid for planar_intensity."""
         from replay.slam.planar import Pyramid, gray
 
-        return _cached(self._pyramids, rgbd, lambda: Pyramid(
+        return _cached(self._store("pyramids"), rgbd, lambda: Pyramid(
             gray(rgbd.color.as_tensor().numpy()), rgbd.depth.as_tensor().numpy()[..., 0], levels),
             fits=lambda pyr: len(pyr.images) >= levels)
 

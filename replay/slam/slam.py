@@ -24,6 +24,8 @@ map update at ``Rtabmap/DetectionRate``.
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from enum import Enum
 from typing import Callable
@@ -133,31 +135,46 @@ class Slam:
         self._next_grid_ns: int | None = None
         self._loop_checked = 0
         self._period_ns = int(round(1e9 / c.detection_rate))
+        # Rtabmap/DetectionThread: the loop detection under way, joined by _join_detection
+        self._detection: Future[bool] | None = None
+        self._detector: tuple[int, ThreadPoolExecutor] | None = None   # (process, its thread)
 
     # -- public --------------------------------------------------------------------------------
     @property
     def pose(self) -> np.ndarray:
-        """The current estimate of base_link in the map frame (4×4)."""
+        """The current estimate of base_link in the map frame (4×4; after the loop detection under
+        way, Rtabmap/DetectionThread)."""
+        self._join_detection()
         return self.tracker.pose.copy()
 
     @property
     def keyframes(self) -> list[Keyframe]:
+        self._join_detection()
         return self.memory.keyframes
 
     @property
     def graph(self) -> PoseGraph:
+        self._join_detection()
         return self.memory.graph
 
     @property
     def n_loop_closures(self) -> int:
+        self._join_detection()
         return self.loops.n_loop_closures
 
     def keyframe_poses(self) -> list[np.ndarray]:
-        """Every keyframe's pose in the map (4×4 base_link), as the pose graph has it now."""
+        """Every keyframe's pose in the map (4×4 base_link), as the pose graph has it now (after
+        the loop detection under way, Rtabmap/DetectionThread)."""
+        self._join_detection()
         return [p.copy() for p in self.memory.graph.poses]
 
     def map(self) -> OccupancyGrid | None:
-        """The occupancy grid of all keyframes at their optimised poses (as emitted in :attr:`SlamOutput.grid`)."""
+        """The occupancy grid of all keyframes at their optimised poses (after the loop detection
+        under way, Rtabmap/DetectionThread; :attr:`SlamOutput.grid` is the map before it)."""
+        self._join_detection()
+        return self._map()
+
+    def _map(self) -> OccupancyGrid | None:
         self.grid.update([kf.scan for kf in self.memory.keyframes], self.memory.graph.poses)
         return self.grid.to_grid()
 
@@ -197,15 +214,19 @@ class Slam:
             else:
                 self._enter_lost()
         elif self._state != Tracking.LOST:
+            # the tracking registrations read the reference keyframe's images alone, none of the
+            # graph a loop detection under way may move
             reg = tracker.track(cur, depth, depth_ok, gray)
             fitness, rmse = reg.fitness, reg.inlier_rmse
             if tracker.plausible(reg, tracker.guess()):
                 reg = tracker.check_features(cur, gray, reg, rgb, depth)
                 fitness, rmse = reg.fitness, reg.inlier_rmse
+                self._join_detection()
                 tracker.accept(reg)
                 is_kf = self._maybe_keyframe(t_ns, cur, rgb, depth, reg)
                 self._state = Tracking.OK
             else:
+                self._join_detection()
                 local = tracker.track_local(cur) if depth_ok else None
                 if local is None and depth_ok:   # the new keyframe needs this frame's depth
                     local = tracker.track_features(gray)
@@ -230,6 +251,7 @@ class Slam:
                     is_kf = True
                     self._state = Tracking.OK
         else:
+            self._join_detection()
             self._lost_frames += 1
             lost_s = (self._t_ns - self._lost_since_ns) * 1e-9
             reloc = self.relocaliser.relocalise(cur, rgb, depth, self._lost_frames, lost_s) if depth_ok else None
@@ -247,23 +269,51 @@ class Slam:
                 self._reset(t_ns, cur, rgb, depth)
                 fitness, is_kf = 1.0, True
         tracker.end(gray, depth, cur, self._state != Tracking.LOST)
+        self._join_detection()   # a frame without a keyframe yet, or lost without depth
         grid = None
+        n_loops = self.loops.n_loop_closures
         if self._next_grid_ns is None:
             self._next_grid_ns = int(t_ns)
         if t_ns >= self._next_grid_ns:
-            # Rtabmap/DetectionRate: loop detection on the newest keyframe, then the map update
-            if len(self.memory) > self._loop_checked:
-                self._loop_checked = len(self.memory)
+            # Rtabmap/DetectionRate: loop detection on the newest keyframe, and the map update
+            detect = len(self.memory) > self._loop_checked
+            self._loop_checked = len(self.memory)
+            if detect and not c.detection_thread:
                 if self.loops.detect():
                     tracker.follow_graph()
-            grid = self.map()
+            grid = self._map()
+            n_loops = self.loops.n_loop_closures
+            if detect and c.detection_thread:
+                self._detection = self._detection_thread().submit(self.loops.detect)
             while self._next_grid_ns <= t_ns:
                 self._next_grid_ns += self._period_ns
         pose = tracker.pose
         return SlamOutput(
             t_ns=int(t_ns), pose=pose.copy(), pose2d=matrix_to_se2(pose), tracking=self._state,
             fitness=float(fitness), inlier_rmse=float(rmse), n_keyframes=len(self.memory),
-            n_loop_closures=self.loops.n_loop_closures, n_losses=self.n_losses, is_keyframe=is_kf, grid=grid)
+            n_loop_closures=n_loops, n_losses=self.n_losses, is_keyframe=is_kf, grid=grid)
+
+    # -- Rtabmap/DetectionThread -----------------------------------------------------------------
+    def _detection_thread(self) -> ThreadPoolExecutor:
+        """This SLAM's loop detection thread (one for a forked child of its own)."""
+        if self._detector is None or self._detector[0] != os.getpid():
+            self._detector = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="vslam-loops"))
+        return self._detector[1]
+
+    def _join_detection(self) -> None:
+        """Wait for the loop detection under way, if any; where it closed a loop, the pose follows
+        its reference keyframe in the optimised graph.  Called at a fixed point of a frame's
+        work, whatever the threads' timing, so that the estimates are those of one thread."""
+        if self._detection is None:
+            return
+        detection, self._detection = self._detection, None
+        if detection.result():
+            self.tracker.follow_graph()
+
+    def __del__(self) -> None:
+        detector = getattr(self, "_detector", None)
+        if detector is not None and detector[0] == os.getpid():
+            detector[1].shutdown(wait=False)
 
     # -- the tracking state --------------------------------------------------------------------------
     def _enter_lost(self) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -169,6 +170,89 @@ def test_loop_back_to_the_start_closes_and_shrinks_the_final_error(world):
     assert errors[False][2] == 0 and errors[True][2] >= 1
     assert errors[True][0] < errors[False][0]
     assert errors[True][0] < 0.03 and errors[True][1] < 1.0
+
+
+def _same_estimate(a, b) -> bool:
+    return a.pose.tobytes() == b.pose.tobytes() and \
+        (a.fitness, a.inlier_rmse, a.tracking, a.n_keyframes, a.n_loop_closures, a.n_losses) == \
+        (b.fitness, b.inlier_rmse, b.tracking, b.n_keyframes, b.n_loop_closures, b.n_losses)
+
+
+def _same_grid(a, b) -> bool:
+    if a.grid is None or b.grid is None:
+        return a.grid is None and b.grid is None
+    return a.grid.origin == b.grid.origin and a.grid.data.tobytes() == b.grid.data.tobytes()
+
+
+def test_the_loop_detection_thread_shows_each_loop_one_frame_later_whatever_its_timing(world, monkeypatch):
+    """Rtabmap/DetectionThread: the loop detection of a map update runs beside the next frame's
+    tracking.  On the same frames, every estimate is the one-thread run's but on the map updates
+    that closed a loop, whose pose is still the one before it (the next frame has the
+    correction); the map, which moves a keyframe's scan only when the graph moved it by half a
+    cell or 0.3 deg, differs in a few cells; and a detection slowed down changes no byte."""
+    from replay.slam.loops import LoopCloser
+
+    actions = _out_and_back(world)
+    frames = []
+    for a in actions:
+        frames.append(world.render())
+        if a is not None:
+            world.step(a)
+
+    def run(thread: bool) -> list:
+        slam = Slam(apply_overrides(SlamConfig(), [f"Rtabmap/DetectionThread={str(thread).lower()}"]), SLAM_CAMERA)
+        return [slam.step(rgb, depth, k * DT_NS) for k, (rgb, depth) in enumerate(frames)]
+
+    one, two = run(False), run(True)
+    closed = [k for k in range(1, len(one)) if one[k].n_loop_closures > one[k - 1].n_loop_closures]
+    assert closed, "the drive closes no loop"
+    differ = [k for k in range(len(one)) if not _same_estimate(one[k], two[k])]
+    assert differ and set(differ) <= set(closed), (differ, closed)
+    for k in differ:
+        assert two[k].n_loop_closures == one[k - 1].n_loop_closures   # not yet counted
+        if k + 1 < len(one):
+            assert _same_estimate(one[k + 1], two[k + 1])
+    for a, b in zip(one, two):
+        assert (a.grid is None) == (b.grid is None)
+        if a.grid is not None:
+            assert a.grid.origin == b.grid.origin and a.grid.data.shape == b.grid.data.shape
+            known = np.count_nonzero((a.grid.data >= 0) | (b.grid.data >= 0))
+            assert np.count_nonzero(a.grid.data != b.grid.data) <= 0.005 * known
+
+    detect = LoopCloser.detect
+
+    def slow(self):
+        time.sleep(0.03)
+        return detect(self)
+
+    monkeypatch.setattr(LoopCloser, "detect", slow)
+    slowed = run(True)
+    assert all(_same_estimate(a, b) and _same_grid(a, b) for a, b in zip(two, slowed))
+
+
+def test_corners_tracked_in_two_halves_are_those_of_one_call(world):
+    """The corners' Lucas–Kanade tracking, split over two cores (replay/slam/flow.py), gives the
+    one call's tracks and statuses bit for bit, both ways."""
+    import cv2
+
+    from replay.slam import flow
+    from replay.slam.threads import cores
+
+    if cores() < 2:
+        pytest.skip("one core: the corners are tracked in one piece")
+    world.set_pose(*world.spec.start)
+    grays = []
+    for a in (Action.LEFT, Action.FORWARD, None):
+        grays.append(cv2.cvtColor(world.render()[0], cv2.COLOR_RGB2GRAY))
+        if a is not None:
+            world.step(a)
+    for prev, cur in zip(grays[:-1], grays[1:]):
+        pts = cv2.goodFeaturesToTrack(prev, maxCorners=500, qualityLevel=0.001, minDistance=5, blockSize=5)
+        assert len(pts) >= 2 * flow._SPLIT_MIN
+        whole = flow._track_both_ways(prev, cur, pts, 15, 2)
+        halves = flow.track_both_ways(prev, cur, pts, 15, 2)
+        assert all(a.tobytes() == b.tobytes() and a.shape == b.shape for a, b in zip(whole, halves))
+        assert np.count_nonzero(whole[1]) > 0.5 * len(pts)
 
 
 def test_two_runs_on_the_same_frames_give_identical_outputs(world):

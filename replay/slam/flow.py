@@ -12,14 +12,12 @@ returns within a pixel), lifted to 3D by the previous depth, and solved by PnP R
 
 from __future__ import annotations
 
-import os
-from concurrent.futures import ThreadPoolExecutor
-
 import cv2
 import numpy as np
 
 from replay.camera import PinholeCamera
 from replay.geometry import matrix_to_se2, se2_to_matrix
+from replay.slam.threads import Worker, cores
 
 
 def feature_motion(prev_gray: np.ndarray, prev_depth: np.ndarray, gray: np.ndarray, camera: PinholeCamera,
@@ -102,8 +100,8 @@ def _track_both_ways(prev_gray: np.ndarray, gray: np.ndarray, pts: np.ndarray, w
     return nxt, st, back, st_b
 
 
-_POOL: list[tuple[int, ThreadPoolExecutor]] = []   # (process, the second core's worker), made on first use
-_SPLIT_MIN = 64                        # fewer corners than this are tracked in one piece
+_CORNERS = Worker("vslam-corners")   # the second half's thread
+_SPLIT_MIN = 64                      # fewer corners than this are tracked in one piece
 
 
 def track_both_ways(prev_gray: np.ndarray, gray: np.ndarray, pts: np.ndarray, win_size: int,
@@ -113,26 +111,16 @@ def track_both_ways(prev_gray: np.ndarray, gray: np.ndarray, pts: np.ndarray, wi
     Lucas–Kanade tracks each corner on its own in the two images' pyramids, which depend on the
     images and the window alone, so the halves' results are those of one call, bit for bit
     (OpenCV runs one thread here, replay.slam.odometry.pin_threads; its call releases the GIL).
-    At 160x120 the two directions take about 10 ms a frame for the 270 corners GFTT/QualityLevel
-    0.001 finds, a third of a closed-loop step."""
+    The two directions are the largest part of the corners' step: at 160x120, 6.8 s of a 2400-frame
+    replay of bench31/25 against 1.0 s for the PnP RANSAC (cProfile, tools/bench_slam_large.py's log)."""
     n = len(pts)
-    if n < _SPLIT_MIN or _cores() < 2:
+    if n < _SPLIT_MIN or cores() < 2:
         return _track_both_ways(prev_gray, gray, pts, win_size, max_level)
-    if not _POOL or _POOL[0][0] != os.getpid():   # none yet, or this is a forked child: its own
-        _POOL[:] = [(os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="vslam-corners"))]
     k = n // 2
-    later = _POOL[0][1].submit(_track_both_ways, prev_gray, gray, pts[k:], win_size, max_level)
+    later = _CORNERS.submit(_track_both_ways, prev_gray, gray, pts[k:], win_size, max_level)
     first = _track_both_ways(prev_gray, gray, pts[:k], win_size, max_level)
     second = later.result()
     return tuple(np.concatenate([a, b]) for a, b in zip(first, second))  # type: ignore[return-value]
-
-
-def _cores() -> int:
-    """CPU cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:   # not on Linux
-        return os.cpu_count() or 1
 
 
 def _project(x: np.ndarray, base: np.ndarray, camera: PinholeCamera, T_bc: np.ndarray) -> np.ndarray:

@@ -24,8 +24,7 @@ map update at ``Rtabmap/DetectionRate``.
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass
 from enum import Enum
 from typing import Callable
@@ -45,6 +44,7 @@ from replay.slam.mapping import KeyframeMap, ScanBuilder
 from replay.slam.memory import Keyframe, Memory
 from replay.slam.odometry import Odometry, Registration, make_rgbd, pin_threads
 from replay.slam.relocalisation import Relocaliser
+from replay.slam.threads import Worker
 from replay.slam.tracking import Tracker
 
 
@@ -137,7 +137,7 @@ class Slam:
         self._period_ns = int(round(1e9 / c.detection_rate))
         # Rtabmap/DetectionThread: the loop detection under way, joined by _join_detection
         self._detection: Future[bool] | None = None
-        self._detector: tuple[int, ThreadPoolExecutor] | None = None   # (process, its thread)
+        self._detector = Worker("vslam-loops")
 
     # -- public --------------------------------------------------------------------------------
     @property
@@ -284,7 +284,7 @@ class Slam:
             grid = self._map()
             n_loops = self.loops.n_loop_closures
             if detect and c.detection_thread:
-                self._detection = self._detection_thread().submit(self.loops.detect)
+                self._detection = self._detector.submit(self.loops.detect)
             while self._next_grid_ns <= t_ns:
                 self._next_grid_ns += self._period_ns
         pose = tracker.pose
@@ -294,12 +294,6 @@ class Slam:
             n_loop_closures=n_loops, n_losses=self.n_losses, is_keyframe=is_kf, grid=grid)
 
     # -- Rtabmap/DetectionThread -----------------------------------------------------------------
-    def _detection_thread(self) -> ThreadPoolExecutor:
-        """This SLAM's loop detection thread (one for a forked child of its own)."""
-        if self._detector is None or self._detector[0] != os.getpid():
-            self._detector = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="vslam-loops"))
-        return self._detector[1]
-
     def _join_detection(self) -> None:
         """Wait for the loop detection under way, if any; where it closed a loop, the pose follows
         its reference keyframe in the optimised graph.  Called at a fixed point of a frame's
@@ -312,8 +306,8 @@ class Slam:
 
     def __del__(self) -> None:
         detector = getattr(self, "_detector", None)
-        if detector is not None and detector[0] == os.getpid():
-            detector[1].shutdown(wait=False)
+        if detector is not None:
+            detector.close()
 
     # -- the tracking state --------------------------------------------------------------------------
     def _enter_lost(self) -> None:

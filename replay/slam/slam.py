@@ -18,7 +18,8 @@ The parts, each in its own module and reading its own group of parameters:
 - mapping (replay/slam/mapping.py, ``Grid/*``): the occupancy grid at the keyframes' poses.
 
 This module is the state machine between them: tracking, lost, relocalised, and the
-map update at ``Rtabmap/DetectionRate``.
+map update at ``Rtabmap/DetectionRate``, whose loop detection runs beside the next frame's
+tracking (``Rtabmap/DetectionThread``, replay/slam/threads.py).
 """
 
 from __future__ import annotations

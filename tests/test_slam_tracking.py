@@ -1043,3 +1043,22 @@ def test_a_straight_drive_down_a_degenerate_corridor_keeps_its_heading_with_the_
         assert dyaw < 1.0 and dist < 0.03
     else:
         assert dyaw > 3.0
+
+
+@pytest.mark.parametrize("overrides,holds", [(["Odom/FeatureCheckStall=0"], False), ([], True)])
+def test_a_drive_whose_dense_estimate_stands_still_is_caught_by_the_corners_chain(overrides, holds):
+    """bench31/31, the large-flat benchmark's log (oracle-driven, orient, seed 0), 182.1-184.5 s:
+    23 steps west and a 3 deg turn.  Against the first keyframe the dense estimate steps back and
+    then stands still for ten frames, each frame's shortfall under the feature check's 10 cm, and
+    ends 0.3 m behind; the corners' chain since the keyframe, more than 5 cm ahead of it and twice
+    as far as the estimate along it, takes it there (Odom/FeatureCheckStall)."""
+    actions = {"F": Action.FORWARD, "L": Action.LEFT}
+    dist, dyaw, outs = _drive("bench31/31", 18.4781, 5.0539, -179.302,
+                              [actions[c] for c in "FFFFFFFFFFFFFFFFFLFFFFFF"] + [None],
+                              overrides + ["RGBD/LoopClosure=false"])
+    assert all(o.tracking != Tracking.LOST for o in outs)
+    assert dyaw < 1.0
+    if holds:
+        assert dist < 0.05
+    else:
+        assert dist > 0.2

@@ -232,6 +232,17 @@ class SlamConfig:
                                             "only while the chain has turned less than "
                                             "Odom/FeatureCheckRotation since the keyframe (0 = off)",
                                             key="Odom/FeatureCheckDrift", range=(0.0, 180.0))
+    odom_feature_check_stall: float = param(0.05, "Odom/FeatureCheck over several frames, against a stall: where "
+                                            "the chain of the corners' steps since the reference keyframe "
+                                            "has moved more than this (m) and the frame's position in the "
+                                            "keyframe less than half as far along it, the frame is "
+                                            "registered again from the chain's pose, and takes the chain's "
+                                            "position if that stalls too (a dense estimate that stands still "
+                                            "while the robot drives on; the corners' steps come out up to "
+                                            "20 % short, so a position check against them alone misfires); "
+                                            "only while the chain has turned less than "
+                                            "Odom/FeatureCheckRotation since the keyframe (0 = off)",
+                                            absent=0.0, key="Odom/FeatureCheckStall", range=(0.0, 10.0))
     odom_feature_check_corners: int = param(500, "Odom/FeatureCheck: corners tracked (the strongest, at least "
                                             "5 px apart)", key="Odom/FeatureCheckCorners", range=(3, 10000))
     odom_feature_check_inliers: int = param(50, "Odom/FeatureCheck: corners' inliers needed to overrule the "

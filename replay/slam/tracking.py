@@ -470,7 +470,8 @@ class Tracker:
                 if corners is not None:
                     self.n_feature_steps += 1
                     reg = corners
-        return self._check_drift(cur, reg, guess)
+        reg = self._check_drift(cur, reg, guess)
+        return self._check_stall(cur, reg, guess)
 
     def _degenerate_corners(self, reg: Registration, step: np.ndarray, guess: np.ndarray,
                             u: tuple[float, float]) -> Registration:
@@ -539,6 +540,47 @@ class Tracker:
             return reg
         self.n_feature_steps += 1
         return turned
+
+    def _check_stall(self, cur, reg: Registration, guess: np.ndarray) -> Registration:
+        """Odom/FeatureCheckStall: ``reg``, or, where the corners' chain since the reference
+        keyframe has moved farther than the check's distance and ``reg`` less than half as far
+        along it, the frame registered again from the chain, or ``reg`` at the chain's position.
+
+        bench31/31 (the large-flat benchmark's log), 182.4-183.4 s: driving straight at 2.5 cm a
+        frame against keyframe 240 (taken at 182.1 s), the dense estimate stepped -3.8 cm, then
+        stood still for ten frames (steps under 0.4 cm) with its fitness falling from 0.89 to
+        0.60, when keyframe 241 was taken: 31 cm lost for good, most of the flat's ATE (0.247 m).
+        Each frame's shortfall was under Odom/FeatureCheckTranslation's 10 cm.  Not a distance
+        between the two: the corners' steps come out short, 11 % at 181-185 s on that log (their
+        optical flow against the flow the true step gives; 3.5 % on corners whose depth
+        neighbourhood is smooth), so over a keyframe's 0.3 m the chain falls 5 cm behind a right
+        dense estimate, and checked at 5 cm that way /19 went from 0.029 to 0.126 m."""
+        limit = self.cfg.odom_feature_check_stall
+        chain = self._chain
+        if limit <= 0.0 or chain is None:
+            return reg
+        length = float(np.hypot(chain[0, 3], chain[1, 3]))
+        if length <= limit:
+            return reg
+        along = float(reg.T[0, 3] * chain[0, 3] + reg.T[1, 3] * chain[1, 3]) / length
+        if along >= 0.5 * length:
+            return reg
+        if planar_delta(chain)[1] > math.radians(self.cfg.odom_feature_check_rotation):
+            # turning, the corners' steps carry centimetres of motion that was not there
+            # (bench31/23, 50.1-50.4 s: 3 and 15 cm on two 3 deg turns in place)
+            return reg
+        again = self.odom.register(cur, self.memory[self.ref].rgbd, chain, self._method)
+        if self.plausible(again, guess) and \
+                float(again.T[0, 3] * chain[0, 3] + again.T[1, 3] * chain[1, 3]) / length >= 0.5 * length:
+            self.n_feature_steps += 1
+            return again
+        T = reg.T.copy()
+        T[:2, 3] = chain[:2, 3]
+        moved = Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
+        if not self.plausible(moved, guess):
+            return reg
+        self.n_feature_steps += 1
+        return moved
 
     def _corner_step(self, gray: np.ndarray | None, corners: int, inliers: int) -> np.ndarray | None:
         """The motion since the previous frame from corners tracked into this one

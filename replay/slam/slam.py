@@ -270,9 +270,8 @@ class Slam:
                 self._reset(t_ns, cur, rgb, depth)
                 fitness, is_kf = 1.0, True
         tracker.end(gray, depth, cur, self._state != Tracking.LOST)
-        self._join_detection()   # a frame without a keyframe yet, or lost without depth
-        grid = None
-        n_loops = self.loops.n_loop_closures
+        # every branch above joined the loop detection under way before it used the graph
+        grid, detect = None, False
         if self._next_grid_ns is None:
             self._next_grid_ns = int(t_ns)
         if t_ns >= self._next_grid_ns:
@@ -283,11 +282,11 @@ class Slam:
                 if self.loops.detect():
                     tracker.follow_graph()
             grid = self._map()
-            n_loops = self.loops.n_loop_closures
-            if detect and c.detection_thread:
-                self._detection = self._detector.submit(self.loops.detect)
             while self._next_grid_ns <= t_ns:
                 self._next_grid_ns += self._period_ns
+        n_loops = self.loops.n_loop_closures   # before a detection on the thread may add to it
+        if detect and c.detection_thread:
+            self._detection = self._detector.submit(self.loops.detect)
         pose = tracker.pose
         return SlamOutput(
             t_ns=int(t_ns), pose=pose.copy(), pose2d=matrix_to_se2(pose), tracking=self._state,

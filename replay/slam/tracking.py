@@ -10,6 +10,7 @@ odometry (``Odom/FeatureFallback``, replay/slam/flow.py) before a loss.  Reads t
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import numpy as np
 
@@ -523,23 +524,34 @@ class Tracker:
         chain = self._chain
         if limit <= 0.0 or chain is None or delta_between(chain, reg.T)[1] <= limit:
             return reg
-        if planar_delta(chain)[1] > math.radians(self.cfg.odom_feature_check_rotation):
-            # on a turn the chain of a few noisy steps is no better than the dense estimate
-            # (bench31/19, SLAM, seed 0: 3.4° lost at 37 s by snapping to it); a straight
-            # drive is where a slow drift hides under the per-frame check
-            return reg
-        again = self.odom.register(cur, self.memory[self.ref].rgbd, chain, self._method)
-        if self.plausible(again, guess) and delta_between(chain, again.T)[1] <= 0.5 * limit:
-            return again
         # the heading is what breaks maps, and the corners' forward motion is the noisier one:
-        # keep the dense position, take the chain's heading
+        # failing the registration, keep the dense position and take the chain's heading
         T = reg.T.copy()
         T[:3, :3] = chain[:3, :3]
-        turned = Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
-        if not self.plausible(turned, guess):
+        return self._from_chain(cur, reg, guess, chain, lambda r: delta_between(chain, r.T)[1] <= 0.5 * limit, T)
+
+    def _from_chain(self, cur, reg: Registration, guess: np.ndarray, chain: np.ndarray,
+                    holds: Callable[[Registration], bool], T: np.ndarray) -> Registration:
+        """Odom/FeatureCheckDrift and Odom/FeatureCheckStall, where ``reg`` strayed from the
+        corners' ``chain`` since the reference keyframe: the frame registered again from the
+        chain, where that is plausible and ``holds``; else ``reg`` at ``T`` (its pose with the
+        chain's heading or position), where that is plausible; else ``reg``.
+
+        Not while the chain has turned more than Odom/FeatureCheckRotation since the keyframe: on
+        a turn the chain of a few noisy steps is no better than the dense estimate (bench31/19,
+        SLAM, seed 0: 3.4° lost at 37 s by snapping to it), and turning in place its steps carry
+        centimetres of motion that was not there (bench31/23, 50.1-50.4 s: 3 and 15 cm on two 3°
+        turns).  A straight drive is where a slow drift or a stall hides under the per-frame check."""
+        if planar_delta(chain)[1] > math.radians(self.cfg.odom_feature_check_rotation):
+            return reg
+        again = self.odom.register(cur, self.memory[self.ref].rgbd, chain, self._method)
+        if self.plausible(again, guess) and holds(again):
+            return again
+        part = Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
+        if not self.plausible(part, guess):
             return reg
         self.n_feature_steps += 1
-        return turned
+        return part
 
     def _check_stall(self, cur, reg: Registration, guess: np.ndarray) -> Registration:
         """Odom/FeatureCheckStall: ``reg``, or, where the corners' chain since the reference
@@ -560,27 +572,15 @@ class Tracker:
         if limit <= 0.0 or chain is None:
             return reg
         length = float(np.hypot(chain[0, 3], chain[1, 3]))
-        if length <= limit:
+
+        def moved_on(r: Registration) -> bool:   # half the chain's way along it, or more
+            return float(r.T[0, 3] * chain[0, 3] + r.T[1, 3] * chain[1, 3]) / length >= 0.5 * length
+
+        if length <= limit or moved_on(reg):
             return reg
-        along = float(reg.T[0, 3] * chain[0, 3] + reg.T[1, 3] * chain[1, 3]) / length
-        if along >= 0.5 * length:
-            return reg
-        if planar_delta(chain)[1] > math.radians(self.cfg.odom_feature_check_rotation):
-            # turning, the corners' steps carry centimetres of motion that was not there
-            # (bench31/23, 50.1-50.4 s: 3 and 15 cm on two 3 deg turns in place)
-            return reg
-        again = self.odom.register(cur, self.memory[self.ref].rgbd, chain, self._method)
-        if self.plausible(again, guess) and \
-                float(again.T[0, 3] * chain[0, 3] + again.T[1, 3] * chain[1, 3]) / length >= 0.5 * length:
-            self.n_feature_steps += 1
-            return again
         T = reg.T.copy()
         T[:2, 3] = chain[:2, 3]
-        moved = Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
-        if not self.plausible(moved, guess):
-            return reg
-        self.n_feature_steps += 1
-        return moved
+        return self._from_chain(cur, reg, guess, chain, moved_on, T)
 
     def _corner_step(self, gray: np.ndarray | None, corners: int, inliers: int) -> np.ndarray | None:
         """The motion since the previous frame from corners tracked into this one

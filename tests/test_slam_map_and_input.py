@@ -11,6 +11,7 @@ from scipy import ndimage
 
 from recorder.agent.actions import Action
 from recorder.sim import World, generate_apartment, ground_truth_map
+from recorder.sim.suites import load_scene
 from replay.camera import PinholeCamera
 from replay.config import ConfigError, describe, from_dict, to_toml, from_toml
 from replay.errors import VslamError
@@ -239,3 +240,37 @@ def test_empty_odometry_iterations_are_refused_by_name():
     cfg = from_dict(SlamConfig, {"Odom/Iterations": []})
     with pytest.raises(SlamError, match="Odom/Iterations"):
         Slam(cfg, SLAM_CAMERA)
+
+
+def test_a_wall_seen_over_a_sofa_does_not_clear_the_sofa():
+    # bench31/08's sofa (2.0 × 0.9 m, 0.85 m high, below the camera at 1.25 m) against the south
+    # wall, seen from 5 m away as in the scripted loop of tools/bench_slam.py: the rays to the
+    # wall behind it pass between the sofa's own bearing bins (the pose of a keyframe there)
+    spec = load_scene("bench31/08")
+    sofa = next(b for b in spec.furniture if abs(b.cx - 5.8658) < 0.01)
+    pose = se2_to_matrix(1.11, 3.35, 0.0)
+    with World(spec, CAMERA) as world:
+        world.set_pose(1.11, 3.35, 0.0)
+        _, depth = world.render()
+    cfg = SlamConfig()
+    grids = {}
+    for stop in (False, True):
+        builder = ScanBuilder(CAMERA, 1.25, cfg.grid_cell_size, cfg.grid_range_min, cfg.grid_range_max,
+                              cfg.grid_min_obstacle_height, cfg.grid_max_obstacle_height, cfg.grid_decimation,
+                              True, ray_stop=stop)
+        g = GlobalGrid(cfg.grid_cell_size, cfg.grid_occupied_ratio)
+        g.add(builder.build(depth), pose)
+        grids[stop] = g.to_grid()
+
+    def free_on_sofa(grid):
+        rows, cols = np.nonzero(grid.data == FREE)
+        x = grid.origin[0] + (cols + 0.5) * grid.resolution
+        y = grid.origin[1] + (rows + 0.5) * grid.resolution
+        x0, y0, x1, y1 = sofa.bounds
+        return int(np.count_nonzero((x > x0 + 0.05) & (x < x1 - 0.05) & (y > y0 + 0.05) & (y < y1 - 0.05)))
+
+    assert free_on_sofa(grids[False]) > 20
+    assert free_on_sofa(grids[True]) == 0
+    # the floor in front of the sofa stays free: the rays stop at the sofa, not before it
+    assert np.count_nonzero(grids[True].data == FREE) > 0.9 * np.count_nonzero(grids[False].data == FREE)
+    assert cfg.grid_ray_stop and SlamConfig.__dataclass_fields__["grid_ray_stop"].metadata["absent"] is False

@@ -364,6 +364,11 @@ class SlamConfig:
     grid_min_obstacle_height: float = param(0.05, "points below this height (m) are floor",
                                             key="Grid/MinGroundHeight", range=(-1.0, 10.0))
     grid_ray_tracing: bool = param(True, "clear free space along rays", key="Grid/RayTracing")
+    grid_ray_stop: bool = param(True, "a ray clears free space only up to the first of its scan's "
+                                "obstacle cells it crosses: a wall seen over a sofa lower than the "
+                                "camera does not clear the sofa's cells, whose own rays fell in the "
+                                "neighbouring bearing bins (false: up to the ray's end)",
+                                absent=False, key="Grid/RayTracingStopAtObstacles")
     grid_decimation: int = param(2, "use every n-th depth pixel per axis for the grid",
                                  key="Grid/DepthDecimation", range=(1, 16))
     grid_depth_edge_step: float = param(0.0, "depth pixels that differ from a neighbour's (at Grid/DepthDecimation) "

@@ -38,11 +38,11 @@ class ScanBuilder:
         """The scan builder of a :class:`~replay.slam.config.SlamConfig`'s Grid/* parameters."""
         return cls(camera, mount_height, c.grid_cell_size, c.grid_range_min, c.grid_range_max,
                    c.grid_min_obstacle_height, c.grid_max_obstacle_height, c.grid_decimation,
-                   c.grid_ray_tracing, c.grid_depth_edge_step)
+                   c.grid_ray_tracing, c.grid_depth_edge_step, c.grid_ray_stop)
 
     def __init__(self, camera: PinholeCamera, mount_height: float, cell: float, range_min: float,
                  range_max: float, min_height: float, max_height: float, decimation: int,
-                 ray_tracing: bool, edge_step: float = 0.0):
+                 ray_tracing: bool, edge_step: float = 0.0, ray_stop: bool = False):
         d = int(decimation)
         vs, us = np.mgrid[0:camera.height:d, 0:camera.width:d]
         self.sel = (slice(0, camera.height, d), slice(0, camera.width, d))
@@ -58,6 +58,7 @@ class ScanBuilder:
         self.min_h, self.max_h = min_height, max_height
         self.ray_tracing = ray_tracing
         self.edge_step = float(edge_step)
+        self.ray_stop = bool(ray_stop)
 
     def build(self, depth: np.ndarray) -> Scan:
         z = depth[self.sel]
@@ -81,7 +82,50 @@ class ScanBuilder:
             order = np.lexsort((key, b))
             first = np.r_[True, b[order][1:] != b[order][:-1]]
             ray_ends = pts[order[first]]
+            if self.ray_stop and len(hits):
+                ray_ends = self._stop_at_hits(ray_ends, hits)
         return Scan(hits, floor, ray_ends.astype(np.float32))
+
+    def _stop_at_hits(self, ends: np.ndarray, hits: np.ndarray) -> np.ndarray:
+        """Each ray end moved back to the first of the scan's own obstacle cells its 2D ray crosses.
+
+        A bearing's ray end (its nearest obstacle, else its farthest floor point) can lie beyond
+        an obstacle whose cells fell in the neighbouring bearing bins: obstacle points are cell
+        centres, 5 cm apart, and from 4 m on the decimated pixels' bearings are further apart
+        than the 0.5° bins.  Traced in bench31/08's scripted loop: from 5 m away the south wall
+        was seen over a sofa 0.85 m high (below the camera at 1.25 m), and the rays to the wall
+        cleared 165 of the sofa's cells, none with depth to 4 m.  The samples tested are those
+        :meth:`GlobalGrid.add` clears (every half cell, in the scan's own frame), so a ray now
+        stops just before the obstacle cell it reaches, or the one-cell gap between two.
+        """
+        step = self.cell * 0.5
+        length = np.hypot(ends[:, 0], ends[:, 1]).astype(np.float64)
+        n = int(np.ceil(length.max() / step)) + 1
+        f = np.arange(n) * step
+        unit = ends / np.maximum(length, 1e-9)[:, None]
+        c = np.floor(unit[:, None, :] * f[None, :, None] / self.cell).astype(np.int64)
+        h = np.floor(hits / self.cell).astype(np.int64)
+        lo = np.minimum(c.reshape(-1, 2).min(axis=0), h.min(axis=0)) - 1
+        hi = np.maximum(c.reshape(-1, 2).max(axis=0), h.max(axis=0)) + 1
+        hit = np.zeros((hi - lo + 1), bool)
+        hit[h[:, 0] - lo[0], h[:, 1] - lo[1]] = True
+        # a cell between two obstacle cells (across, along or diagonally) is the surface too: at
+        # 5 m the decimated pixels fall two cells apart, and a ray went through the gap
+        wall = hit.copy()
+        inner = wall[1:-1, 1:-1]
+        for (a0, a1), (b0, b1) in (((0, 1), (2, 1)), ((1, 0), (1, 2)), ((0, 0), (2, 2)), ((0, 2), (2, 0))):
+            inner |= hit[a0:a0 + inner.shape[0], a1:a1 + inner.shape[1]] & \
+                hit[b0:b0 + inner.shape[0], b1:b1 + inner.shape[1]]
+        blocked = wall[c[..., 0] - lo[0], c[..., 1] - lo[1]]
+        blocked &= f[None, :] < (length[:, None] - self.cell * 0.75)
+        stop = blocked.any(axis=1)
+        if not stop.any():
+            return ends
+        first = np.argmax(blocked, axis=1)
+        out = ends.astype(np.float64).copy()
+        # GlobalGrid.add clears samples f < length - 0.75 cell: the ones before the blocked one
+        out[stop] = unit[stop] * (f[first[stop]] + 0.5 * self.cell)[:, None]
+        return out
 
 
 def depth_edges(z: np.ndarray, step: float) -> np.ndarray:

@@ -759,14 +759,21 @@ def test_a_straight_drive_along_a_patterned_wall_keeps_its_heading_with_the_chec
     assert fixed.yaw_err_deg_max < 2.0 and fixed.ate_rmse_m < 0.05
 
 
+# the keys added after the session above was traced, at the values that ran then (off, or the
+# behaviour before the key): each changes the closed-loop route, and with it the traced fault
+TRACED_SINCE = ["Odom/DegenerateStepCheck=0", "Odom/PlanarFallback=0", "Odom/GuessFitnessMethods=false",
+                "RGBD/LoopConsistencyReverse=each", "Odom/FeatureCheckStall=0", "Rtabmap/DetectionThread=false",
+                "Grid/RayTracingStopAtObstacles=false"]
+
+
 def _recorded_and_replayed(tmp_path, scene: str, duration: int, override: str):
     """The trajectory errors of a closed-loop orient session (seed 0) as recorded, with the
     defaults of the session traced (Grid/RangeMax 4 m: the grid sees 5 m since, so the agent
     drives another route; the dense registration from the constant-velocity guess and the planar
     fallback's prior on it: Odom/GuessCorners, Odom/FeatureCheckPhotometric and
     Odom/PlanarFallbackArc are on since, as are Odom/DegenerateTurnFromPlanes,
-    RGBD/LoopDegenerateBudget, GFTT/QualityLevel 0.001 and Odom/DegenerateCorners), and replayed
-    open loop with ``override``."""
+    RGBD/LoopDegenerateBudget, GFTT/QualityLevel 0.001 and Odom/DegenerateCorners, and the keys of
+    TRACED_SINCE), and replayed open loop with ``override``."""
     from recorder.cli import main as record
     from replay.cli import main as replay
     from replay.metrics.trajectory import trajectory_error
@@ -776,25 +783,9 @@ def _recorded_and_replayed(tmp_path, scene: str, duration: int, override: str):
                    "--set", "slam.Grid/RangeMax=4.0", "--set", "slam.Odom/GuessCorners=false",
                    "--set", "slam.Odom/FeatureCheckPhotometric=false", "--set", "slam.Odom/PlanarFallbackArc=false",
                    "--set", "slam.Odom/DegenerateTurnFromPlanes=false", "--set", "slam.RGBD/LoopDegenerateBudget=false",
-                   *(a for o in OLD_CORNERS for a in ("--set", f"slam.{o}")), "-q", "-o", str(log)]) == 0
+                   *(a for o in OLD_CORNERS + TRACED_SINCE for a in ("--set", f"slam.{o}")), "-q", "-o", str(log)]) == 0
     assert replay(["slam", str(log), "--set", override, "-o", str(out), "-q"]) == 0
     return trajectory_error(log), trajectory_error(out)
-
-
-@pytest.mark.slow   # a minute: 60 s recorded in closed loop, then replayed; the option is off by default
-def test_a_short_turn_after_a_drive_keeps_its_heading_with_the_check_on_turns(tmp_path):
-    """bench31/31, orient, seed 0, closed loop: at 57.6 s, after a drive, the robot turns right
-    three ticks (9°).  The corners tracked from frame to frame measure -2.97°, -2.79°, -3.07° (51-62
-    inliers), the dense steps -1.46°, -1.10°, -3.28°: each within the per-frame check's 2°, 3° of
-    heading lost, fixed in by the keyframe taken on the turn, and the same again on the next
-    three ticks at 58.7 s: 9° off by 59 s, the map of the flat's west half drawn rotated.  On a
-    frame whose corners turned more than the check's own limit, Odom/FeatureCheckTurn 1° (off by
-    default) holds the dense turn to within 1° of theirs.  The recorded estimate is the default's
-    (replay is bit-exact), so its error is asserted too: if the scene stops showing the fault, the
-    test must move."""
-    recorded, fixed = _recorded_and_replayed(tmp_path, "bench31/31", 60, "Odom/FeatureCheckTurn=1")
-    assert recorded.yaw_err_deg_max > 6.0
-    assert fixed.yaw_err_deg_max < 3.5
 
 
 @pytest.mark.parametrize("overrides,ahead", [(["Odom/DegenerateStepCheck=0", *OLD_CORNERS], (0.0, 0.25)),

@@ -19,6 +19,11 @@ from replay.geometry import base_to_camera_optical, delta_between
 from replay.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 
 _BEARING_BIN = math.radians(0.5)
+# a ray clears its samples every _RAY_STEP cells from the robot, up to _RAY_END_MARGIN cells
+# short of its end (the end cell itself is the obstacle): GlobalGrid.add, and the samples
+# ScanBuilder's stop tests
+_RAY_STEP = 0.5
+_RAY_END_MARGIN = 0.75
 
 
 @dataclass
@@ -98,33 +103,31 @@ class ScanBuilder:
         :meth:`GlobalGrid.add` clears (every half cell, in the scan's own frame), so a ray now
         stops just before the obstacle cell it reaches, or the one-cell gap between two.
         """
-        step = self.cell * 0.5
+        step = self.cell * _RAY_STEP
         length = np.hypot(ends[:, 0], ends[:, 1]).astype(np.float64)
-        n = int(np.ceil(length.max() / step)) + 1
-        f = np.arange(n) * step
+        f = np.arange(int(np.ceil(length.max() / step)) + 1) * step
         unit = ends / np.maximum(length, 1e-9)[:, None]
         c = np.floor(unit[:, None, :] * f[None, :, None] / self.cell).astype(np.int64)
         h = np.floor(hits / self.cell).astype(np.int64)
         lo = np.minimum(c.reshape(-1, 2).min(axis=0), h.min(axis=0)) - 1
         hi = np.maximum(c.reshape(-1, 2).max(axis=0), h.max(axis=0)) + 1
-        hit = np.zeros((hi - lo + 1), bool)
+        hit = np.zeros(hi - lo + 1, bool)
         hit[h[:, 0] - lo[0], h[:, 1] - lo[1]] = True
         # a cell between two obstacle cells (across, along or diagonally) is the surface too: at
         # 5 m the decimated pixels fall two cells apart, and a ray went through the gap
-        wall = hit.copy()
-        inner = wall[1:-1, 1:-1]
+        gap = np.zeros_like(hit)
         for (a0, a1), (b0, b1) in (((0, 1), (2, 1)), ((1, 0), (1, 2)), ((0, 0), (2, 2)), ((0, 2), (2, 0))):
-            inner |= hit[a0:a0 + inner.shape[0], a1:a1 + inner.shape[1]] & \
-                hit[b0:b0 + inner.shape[0], b1:b1 + inner.shape[1]]
-        blocked = wall[c[..., 0] - lo[0], c[..., 1] - lo[1]]
-        blocked &= f[None, :] < (length[:, None] - self.cell * 0.75)
+            gap[1:-1, 1:-1] |= hit[a0:a0 + gap.shape[0] - 2, a1:a1 + gap.shape[1] - 2] & \
+                hit[b0:b0 + gap.shape[0] - 2, b1:b1 + gap.shape[1] - 2]
+        blocked = (hit | gap)[c[..., 0] - lo[0], c[..., 1] - lo[1]]
+        blocked &= f[None, :] < (length[:, None] - self.cell * _RAY_END_MARGIN)
         stop = blocked.any(axis=1)
         if not stop.any():
             return ends
         first = np.argmax(blocked, axis=1)
-        out = ends.astype(np.float64).copy()
-        # GlobalGrid.add clears samples f < length - 0.75 cell: the ones before the blocked one
-        out[stop] = unit[stop] * (f[first[stop]] + 0.5 * self.cell)[:, None]
+        out = ends.astype(np.float64)
+        # the new end clears the samples before the blocked one, and not that one
+        out[stop] = unit[stop] * (f[first[stop]] + (_RAY_END_MARGIN - _RAY_STEP / 2) * self.cell)[:, None]
         return out
 
 
@@ -212,14 +215,14 @@ class GlobalGrid:
         free_pts = [scan.floor @ R.T + t]
         if len(scan.ray_ends):
             ends = scan.ray_ends.astype(np.float64) @ R.T + t
-            step = self.cell * 0.5
+            step = self.cell * _RAY_STEP
             length = np.hypot(*(ends - t).T)
             n = int(np.ceil(length.max() / step)) if len(length) else 0
             if n > 0:
                 # samples strictly before each end: the end cell itself is the obstacle
                 f = np.arange(n) * step
                 frac = f[None, :] / np.maximum(length[:, None], 1e-9)
-                keep = f[None, :] < (length[:, None] - self.cell * 0.75)
+                keep = f[None, :] < (length[:, None] - self.cell * _RAY_END_MARGIN)
                 samp = t + frac[..., None] * (ends - t)[:, None, :]
                 free_pts.append(samp[keep])
         hr, hc = self._cells(hits)

@@ -20,10 +20,10 @@ demo: $(STAMP)
 	$(BIN)/python tools/demo.py -o $(OUT)
 
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto
 
 test-all: $(STAMP)
-	$(BIN)/python -m pytest -m ''
+	$(BIN)/python -m pytest -n auto -m ''
 
 bench: $(STAMP)
 	for b in tools/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done

@@ -276,7 +276,7 @@ def test_the_results_page_reports_effects_with_intervals_and_keeps_oracle_rows_a
     assert main(["merge", str(r["s0"]), str(r["s12"]), str(tmp_path / "report_oracle"), "-o", str(merged)]) == 0
     args = argparse.Namespace(scenes="03,20", repeats=1, seed=2, duration=240.0, jobs=2, mono_ckpt=None,
                               depth_results="none", depth_data="none", output="runs/paper",
-                              add_reports="r_s0,r_s12")
+                              add_reports="r_s0,r_s12", skip_runs=False)
     paper_experiment.write_results(merged, tmp_path / "docs", args, tmp_path / "none.json")
     page = (tmp_path / "docs" / "results.md").read_text()
     summary = json.loads((r["all"] / "summary.json").read_text())
@@ -289,3 +289,29 @@ def test_the_results_page_reports_effects_with_intervals_and_keeps_oracle_rows_a
     assert f"| Orientation coef, SLAM | 6 | 3 | – | – | {fin:.2f} of 2 |" in page
     assert "base → orient" in page and "[" in page.split("base → orient")[1].splitlines()[0]
     assert "--seed 2" in page and "--add-reports r_s0,r_s12" in page
+
+
+def test_the_results_page_can_be_made_from_earlier_reports_alone(split_reports, monkeypatch, capsys):
+    """tools/paper_experiment.py --skip-runs with no logs of its own (theirs not kept): the page
+    is the merge of the --add-reports, its command says --skip-runs; without a report to make it
+    from, one error line and nothing written."""
+    import paper_experiment
+
+    tmp_path, r = split_reports
+    docs = tmp_path / "docs"
+    argv = ["paper_experiment.py", "--skip-runs", "--repeats", "3", "-o", str(tmp_path / "page"),
+            "--add-reports", f"{r['s0']},{r['s12']}", "--docs", str(docs)]
+    monkeypatch.setattr("sys.argv", argv)
+    assert paper_experiment.main() == 0
+    page = (docs / "results.md").read_text()
+    summary = json.loads((r["all"] / "summary.json").read_text())
+    fin = summary["orient"]["finished"]
+    assert f"| Orientation coef | {summary['orient']['losses']:.1f} | 10.4 | {fin:.2f} of 2 |" in page
+    assert "paper_experiment.py --skip-runs --scenes all --repeats 3" in page
+    assert not (tmp_path / "page" / "rgbd").exists()     # nothing recorded
+    before = page
+    monkeypatch.setattr("sys.argv", argv[:6] + ["--docs", str(docs)])
+    with pytest.raises(SystemExit) as e:
+        paper_experiment.main()
+    assert "holds no logs and no --add-reports" in str(e.value)
+    assert (docs / "results.md").read_text() == before

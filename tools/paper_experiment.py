@@ -5,7 +5,7 @@ Usage:
         [--repeats 1] [--seed 0] [--duration 240] [-j 2] [-o runs/paper]
         [--add-reports docs/results/ablation_REV_s0,...]
         [--mono-ckpt out/depth/finetuned.pt --mono-scenes 03,08,13,18,23,28]
-        [--depth-results out/depth/results.json] [--docs docs]
+        [--depth-results out/depth/results.json] [--docs docs] [--skip-runs]
 
 1. ``vslam-record sweep`` of bench31 × variants × repeats in RGB-D mode (resumable).
 2. With --mono-ckpt: the ``orient`` variant in monocular mode (SLAM on the network's depth)
@@ -13,6 +13,7 @@ Usage:
 3. ``vslam-replay eval`` over both; with --add-reports, ``vslam-replay merge`` of that report
    with earlier ones (repeats recorded on other days or machines, oracle runs), so that one
    page reports every repeat without keeping their logs.
+   With --skip-runs and no logs under OUT/rgbd, the merge of the --add-reports alone.
 4. ``docs/results.md`` and its small PNGs, every number computed from the report files
    (the paper's own figures are quoted from its Table 1 and text); its one hand-written part,
    the discussion of why, is tools/results_discussion.md, included as it stands.
@@ -68,7 +69,9 @@ def main() -> int:
     ap.add_argument("--depth-data", default=DEFAULT_DEPTH_DATA,
                     help="held-out image-depth pairs to evaluate the monocular network on")
     ap.add_argument("--docs", default="docs")
-    ap.add_argument("--skip-runs", action="store_true", help="only evaluate and write the report")
+    ap.add_argument("--skip-runs", action="store_true",
+                    help="record nothing: evaluate OUT's logs and write the page; with no logs in OUT/rgbd, "
+                         "make it from the --add-reports alone")
     args = ap.parse_args()
     out = Path(args.output)
     bin_dir = Path(sys.executable).parent
@@ -84,6 +87,17 @@ def main() -> int:
                   "-o", str(out / "mono"), *common])
             _run([record, "sweep", "--suite", "bench31", "--scenes", args.mono_scenes, "--variants", "orient",
                   "--repeats", str(args.repeats), "-o", str(out / "rgbd"), *common])
+    added = [r for r in args.add_reports.split(",") if r]
+    if args.skip_runs and not (out / "rgbd").is_dir():
+        # no logs of this run: the page is made from the earlier reports alone (their logs not kept)
+        if not added:
+            raise SystemExit(f"paper_experiment: --skip-runs: {out / 'rgbd'} holds no logs and no --add-reports "
+                             "names a report to make the page from")
+        out.mkdir(parents=True, exist_ok=True)
+        report = out / "report_merged"
+        _run([replay, "merge", *added, "-o", str(report), "--force"])
+        write_results(report, Path(args.docs), args, Path(args.depth_results))
+        return 0
     logs = [str(out / "rgbd")] + ([str(out / "mono")] if (out / "mono").is_dir() else [])
     _run([replay, "eval", *logs, "-o", str(out / "report"), "--force", "-j", str(args.jobs)])
     if args.mono_ckpt and Path(args.depth_data).is_dir():
@@ -92,9 +106,9 @@ def main() -> int:
         if res.returncode == 0:
             (out / "report" / "depth_eval.json").write_text(res.stdout.strip().splitlines()[-1] + "\n")
     report = out / "report"
-    if args.add_reports:
+    if added:
         report = out / "report_merged"
-        _run([replay, "merge", str(out / "report"), *args.add_reports.split(","), "-o", str(report), "--force"])
+        _run([replay, "merge", str(out / "report"), *added, "-o", str(report), "--force"])
     write_results(report, Path(args.docs), args, Path(args.depth_results))
     return 0
 
@@ -150,7 +164,8 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
          f"{len(rgbd)} variants × {repeats} repeat(s), sessions of up to {args.duration:.0f} s "
          f"(a session ends early when nothing is left to explore), 160×120 camera. The paper: 31 scenes × 4 "
          "variants × 5 repeats, 240 s. Command:", "",
-         f"    python tools/paper_experiment.py --scenes {args.scenes} --repeats {args.repeats} "
+         f"    python tools/paper_experiment.py {'--skip-runs ' if args.skip_runs else ''}--scenes {args.scenes} "
+         f"--repeats {args.repeats} "
          + (f"--seed {args.seed} " if args.seed else "")
          + f"--duration {args.duration:g} -j {args.jobs}"
          + (f" --add-reports {args.add_reports}" if args.add_reports else "")

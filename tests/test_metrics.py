@@ -289,6 +289,20 @@ def test_the_results_page_reports_effects_with_intervals_and_keeps_oracle_rows_a
     assert f"| Orientation coef, SLAM | 6 | 3 | – | – | {fin:.2f} of 2 |" in page
     assert "base → orient" in page and "[" in page.split("base → orient")[1].splitlines()[0]
     assert "--seed 2" in page and "--add-reports r_s0,r_s12" in page
+    assert "not the same code" not in page      # one revision made every log here
+    # oracle sessions recorded by other code than the SLAM ablation's: the page says whose rows are whose
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    t = pq.read_table(merged / "sessions.parquet")
+    slam_rev, other = "a" * 40, "f" * 40      # hand-made logs record no revision
+    revs = [other if loc == "oracle" else slam_rev for loc in t.column("localisation").to_pylist()]
+    pq.write_table(t.set_column(t.schema.get_field_index("revision"), "revision", pa.array(revs)),
+                   merged / "sessions.parquet")
+    paper_experiment.write_results(merged, tmp_path / "docs", args, tmp_path / "none.json")
+    page = (tmp_path / "docs" / "results.md").read_text()
+    assert f"(the SLAM ablation's at `{slam_rev}`)" in page
+    assert f"Oracle sessions recorded at `{other}`." in page
+    assert f"The SLAM rows beside them are the ablation's, recorded at `{slam_rev}`: not the same code" in page
 
 
 def test_the_results_page_can_be_made_from_earlier_reports_alone(split_reports, monkeypatch, capsys):

@@ -328,4 +328,9 @@ def test_the_results_page_can_be_made_from_earlier_reports_alone(split_reports, 
     with pytest.raises(SystemExit) as e:
         paper_experiment.main()
     assert "holds no logs and no --add-reports" in str(e.value)
+    monkeypatch.setattr("sys.argv", argv[:6] + ["--add-reports", str(tmp_path / "nothing"), "--docs", str(docs),
+                                                "-o", str(tmp_path / "page2")])
+    with pytest.raises(SystemExit) as e:
+        paper_experiment.main()
+    assert "nothing: no report there" in str(e.value) and not (tmp_path / "page2").exists()
     assert (docs / "results.md").read_text() == before

@@ -93,6 +93,9 @@ def main() -> int:
         if not added:
             raise SystemExit(f"paper_experiment: --skip-runs: {out / 'rgbd'} holds no logs and no --add-reports "
                              "names a report to make the page from")
+        missing = [r for r in added if not (Path(r) / "sessions.parquet").is_file()]
+        if missing:
+            raise SystemExit(f"paper_experiment: {missing[0]}: no report there (no sessions.parquet)")
         out.mkdir(parents=True, exist_ok=True)
         report = out / "report_merged"
         _run([replay, "merge", *added, "-o", str(report), "--force"])

@@ -88,6 +88,7 @@ def main() -> int:
             _run([record, "sweep", "--suite", "bench31", "--scenes", args.mono_scenes, "--variants", "orient",
                   "--repeats", str(args.repeats), "-o", str(out / "rgbd"), *common])
     added = [r for r in args.add_reports.split(",") if r]
+    ours: list[str] = []   # this run's own report, merged with the added ones
     if args.skip_runs and not (out / "rgbd").is_dir():
         # no logs of this run: the page is made from the earlier reports alone (their logs not kept)
         if not added:
@@ -97,21 +98,19 @@ def main() -> int:
         if missing:
             raise SystemExit(f"paper_experiment: {missing[0]}: no report there (no sessions.parquet)")
         out.mkdir(parents=True, exist_ok=True)
-        report = out / "report_merged"
-        _run([replay, "merge", *added, "-o", str(report), "--force"])
-        write_results(report, Path(args.docs), args, Path(args.depth_results))
-        return 0
-    logs = [str(out / "rgbd")] + ([str(out / "mono")] if (out / "mono").is_dir() else [])
-    _run([replay, "eval", *logs, "-o", str(out / "report"), "--force", "-j", str(args.jobs)])
-    if args.mono_ckpt and Path(args.depth_data).is_dir():
-        res = subprocess.run([replay, "eval-depth", args.depth_data, args.mono_ckpt, "--json"],
-                             capture_output=True, text=True)
-        if res.returncode == 0:
-            (out / "report" / "depth_eval.json").write_text(res.stdout.strip().splitlines()[-1] + "\n")
+    else:
+        logs = [str(out / "rgbd")] + ([str(out / "mono")] if (out / "mono").is_dir() else [])
+        _run([replay, "eval", *logs, "-o", str(out / "report"), "--force", "-j", str(args.jobs)])
+        if args.mono_ckpt and Path(args.depth_data).is_dir():
+            res = subprocess.run([replay, "eval-depth", args.depth_data, args.mono_ckpt, "--json"],
+                                 capture_output=True, text=True)
+            if res.returncode == 0:
+                (out / "report" / "depth_eval.json").write_text(res.stdout.strip().splitlines()[-1] + "\n")
+        ours = [str(out / "report")]
     report = out / "report"
     if added:
         report = out / "report_merged"
-        _run([replay, "merge", str(out / "report"), *added, "-o", str(report), "--force"])
+        _run([replay, "merge", *ours, *added, "-o", str(report), "--force"])
     write_results(report, Path(args.docs), args, Path(args.depth_results))
     return 0
 
@@ -206,7 +205,7 @@ def write_results(report: Path, docs: Path, args, depth_results: Path) -> None:
           "![gains, large scenes](results/coverage_gains_large.png)", "",
           "## Which effects reproduce", ""]
     L += _effects(ablation_rows)
-    L += ["", "## Oracle localisation", ""] + _oracle(rows, rgbd)
+    L += ["", "## Oracle localisation", ""] + _oracle(rows, rgbd, slam_revs)
     L += ["", DISCUSSION.read_text(encoding="utf-8").rstrip("\n")]
     L += ["", "## Monocular mode", ""]
     if mono:
@@ -348,9 +347,10 @@ def _effects(rows: list[dict]) -> list[str]:
     return out
 
 
-def _oracle(rows: list[dict], ablation: dict) -> list[str]:
+def _oracle(rows: list[dict], ablation: dict, slam_revs: list[str]) -> list[str]:
     """The oracle-localisation rows (the agent on the true pose; an ablation), each beside the
-    SLAM row of its variant; never averaged together."""
+    SLAM row of its variant; never averaged together.  ``slam_revs``: the revisions the SLAM
+    ablation's logs were recorded at, named where they are not the oracle rows'."""
     from replay.metrics.report import summarize
 
     oracle = [r for r in rows if r["mode"] == "rgbd" and r.get("localisation") == "oracle"
@@ -374,8 +374,6 @@ def _oracle(rows: list[dict], ablation: dict) -> list[str]:
         out.append(line(f"{PAPER_NAMES.get(e['variant'], e['variant'])}, oracle pose", e))
         if e["variant"] in ablation:
             out.append(line(f"{PAPER_NAMES.get(e['variant'], e['variant'])}, SLAM", ablation[e["variant"]]))
-    slam_revs = sorted({r["revision"] for r in rows if r.get("revision") and r.get("localisation") != "oracle"
-                        and r["mode"] == "rgbd" and r["label"] == r["variant"]})
     if slam_revs and slam_revs != revs:
         out += ["", "The SLAM rows beside them are the ablation's, recorded at "
                 + ", ".join(f"`{r}`" for r in slam_revs) + ": not the same code, so their difference is not "

@@ -884,7 +884,8 @@ def test_a_local_keyframe_that_slides_along_a_plain_wall_is_not_taken_for_the_ro
 GUESS_CORNERS_OFF = ["Odom/GuessCorners=false", "Odom/FeatureCheckPhotometric=false"]
 
 
-@pytest.mark.parametrize("overrides,holds", [(GUESS_CORNERS_OFF, False), (GUESS_CORNERS_OFF[1:], False), ([], True)])
+@pytest.mark.parametrize("overrides,holds", [(GUESS_CORNERS_OFF + ["Odom/GuessSteady=0"], False),
+                                             (GUESS_CORNERS_OFF[1:] + ["Odom/GuessSteady=0"], False), ([], True)])
 def test_turns_and_steps_that_alternate_tick_by_tick_keep_the_heading_from_the_corners_guess(overrides, holds):
     """bench31/28, the large-flat benchmark's log (oracle-driven, orient, seed 0), 143-168.5 s: the
     robot drives to a doorway and through it, turning between steps, turns in place in a room's
@@ -898,7 +899,9 @@ def test_turns_and_steps_that_alternate_tick_by_tick_keep_the_heading_from_the_c
     corner, papered with a fine repeated pattern, the corners lock one period off (0.8° for a
     3° step) where the dense registration gets 3.0° from any start, and the feature check took
     the corners: 2.2° lost a frame on two frames.  Odom/FeatureCheckPhotometric keeps the dense
-    estimate there, where the view agrees better with the keyframe.  (Both on by default.)"""
+    estimate there, where the view agrees better with the keyframe.  (Both on by default.  Their
+    "without" arms switch Odom/GuessSteady off too: in that corner's long turn in place it holds
+    the steady turn where the corners lock one period off, and keeps the heading within 2.1°.)"""
     from recorder.sim.suites import load_scene
 
     commands = ("F" * 10 + "LLFFFRRRR" + "F" * 6 + "RF" + "F" * 11 + "RFR" + "F" * 9 + "RRR" + "F" * 35 + "R"
@@ -1053,3 +1056,38 @@ def test_a_drive_whose_dense_estimate_stands_still_is_caught_by_the_corners_chai
         assert dist < 0.05
     else:
         assert dist > 0.2
+
+
+@pytest.mark.parametrize("overrides,holds", [(["Odom/FeatureCheckStallMoves=false"], False),
+                                             ([], True)])
+def test_a_stall_found_late_is_corrected_though_the_gap_is_more_than_one_frames_motion(overrides, holds):
+    """bench31/23, the final code's oracle recording (orient, seed 0), 128.6-131.3 s: 27 steps west
+    from where a keyframe was taken after a 3 deg turn.  The dense estimate settles a few
+    centimetres behind each frame's start; by the time it is half the corners' chain behind
+    (Odom/FeatureCheckStall), the chain's position is more than a frame's motion from the frame's
+    guess, and judged as one step it is refused: 0.6 m lost.  Taken as a correction of the frames
+    before it too (Odom/FeatureCheckStallMoves), the position holds."""
+    dist, dyaw, outs = _drive("bench31/23", 7.6609, 4.0264, -178.900, [Action.FORWARD] * 27 + [None],
+                              overrides + ["RGBD/LoopClosure=false"])
+    assert all(o.tracking != Tracking.LOST for o in outs)
+    assert dyaw < 1.0
+    if holds:
+        assert dist < 0.05
+    else:
+        assert dist > 0.2
+
+
+@pytest.mark.parametrize("overrides,holds", [(["Odom/GuessSteady=0"], False), ([], True)])
+def test_a_turn_in_place_facing_a_texture_whose_period_is_the_turns_shift_keeps_its_heading(overrides, holds):
+    """bench31/29, the final code's oracle recording (orient, seed 0), 234-238.2 s: 42 frames of a
+    right turn in place at 3 deg a frame, ending at a wall whose dot grid repeats every 4.6 px,
+    the image shift of one 3 deg step, beside a striped door jamb.  There the corners and the
+    dense registration from their step both found no turn, and the heading was 7 deg off after
+    two frames.  The steady motion before is the only cue (Odom/GuessSteady)."""
+    dist, dyaw, outs = _drive("bench31/29", 9.2089, 3.4205, -164.376, [Action.RIGHT] * 41 + [Action.FORWARD, None],
+                              overrides + ["RGBD/LoopClosure=false"])
+    assert all(o.tracking != Tracking.LOST for o in outs)
+    if holds:
+        assert dyaw < 1.5
+    else:
+        assert dyaw > 4.0

@@ -243,6 +243,24 @@ class SlamConfig:
                                             "only while the chain has turned less than "
                                             "Odom/FeatureCheckRotation since the keyframe (0 = off)",
                                             absent=0.0, key="Odom/FeatureCheckStall", range=(0.0, 10.0))
+    odom_feature_check_stall_moves: bool = param(True, "Odom/FeatureCheckStall: the frame taken to the chain's "
+                                                 "position is not judged as one step from the previous frame "
+                                                 "(the chain is where the frames before it were; its last step "
+                                                 "is the motion guess's), only against the chain by "
+                                                 "Odom/MaxTranslation and Odom/MaxRotation (off: by the time "
+                                                 "the estimate is half the chain's way behind, the gap is more "
+                                                 "than one frame's motion and the correction is refused)",
+                                                 absent=False, key="Odom/FeatureCheckStallMoves")
+    odom_guess_steady: float = param(0.05, "where the last Odom/GuessSteadyFrames steps were the same turn in "
+                                     "place (within 1 cm and 0.5 deg of each other, at least 1 deg a frame, "
+                                     "within 1 cm of standing) and the frame's estimate leaves the constant-velocity "
+                                     "guess by more than 1 cm or 1 deg, the frame is also registered from the "
+                                     "guess, and takes that registration where it stays within 1 cm and 1 deg "
+                                     "of the guess and fits at most this much less (a view that matches "
+                                     "itself one texture period off, where the guess is the only cue; 0 = off)",
+                                     absent=0.0, key="Odom/GuessSteady", range=(0.0, 1.0))
+    odom_guess_steady_frames: int = param(4, "Odom/GuessSteady: how many steps must agree",
+                                          key="Odom/GuessSteadyFrames", range=(2, 100))
     odom_feature_check_corners: int = param(500, "Odom/FeatureCheck: corners tracked (the strongest, at least "
                                             "5 px apart)", key="Odom/FeatureCheckCorners", range=(3, 10000))
     odom_feature_check_inliers: int = param(50, "Odom/FeatureCheck: corners' inliers needed to overrule the "

@@ -73,6 +73,9 @@ class Tracker:
         # the frame in the reference keyframe by the corners' steps alone (Odom/FeatureCheckDrift);
         # None once a frame had no corner step, until the next keyframe
         self._chain: np.ndarray | None = None
+        self._chain_in_limits = False   # ... and each of its steps one the robot can make
+        self._steps: list[tuple[float, float, float]] = []   # the last steps (x, y, yaw), for Odom/GuessSteady
+        self.n_steady_holds = 0
         # this frame's corner step, once computed (Odom/GuessCorners computes it before the dense
         # registration, Odom/FeatureCheck reads it after): (step or None,); None until computed
         self._frame_step: tuple[np.ndarray | None] | None = None
@@ -109,6 +112,8 @@ class Tracker:
         self.velocity = np.linalg.inv(prev) @ self.pose
         if self._step_velocity is not None:   # moved to the chain (Odom/DegenerateStepCheck)
             self.velocity, self._step_velocity = self._step_velocity, None
+        self._steps.append(matrix_to_se2(self.velocity))
+        del self._steps[:-self.cfg.odom_guess_steady_frames]
         self._last_fitness = reg.fitness
         self.path_m += planar_delta(self.velocity)[0]
 
@@ -119,6 +124,7 @@ class Tracker:
         self.pose = pose.copy()
         self._last_fitness = 1.0             # the keyframe registers perfectly on itself
         self._chain = np.eye(4)
+        self._chain_in_limits = True
         self._step_chain, self._step_next = np.eye(4), None
 
     def place(self, kid: int, T: np.ndarray) -> None:
@@ -128,12 +134,14 @@ class Tracker:
         self.pose = self.memory.pose(kid) @ T
         self.velocity = np.eye(4)
         self._chain = None
+        self._steps = []
         self._step_chain = self._step_next = None
 
     def stop(self) -> None:
         """Lost: the motion guess is forgotten."""
         self.velocity = np.eye(4)
         self._chain = None
+        self._steps = []
         self._step_chain = self._step_next = None
 
     def follow_graph(self) -> None:
@@ -438,6 +446,8 @@ class Tracker:
         guess = self.guess()
         step = self._step_of_frame(gray)
         self._chain = None if step is None or self._chain is None else self._chain @ step
+        self._chain_in_limits = step is not None and self._chain is not None and self._chain_in_limits and \
+            self._within_limits(*planar_delta(step))
         if step is None:
             return reg
 
@@ -472,7 +482,8 @@ class Tracker:
                     self.n_feature_steps += 1
                     reg = corners
         reg = self._check_drift(cur, reg, guess)
-        return self._check_stall(cur, reg, guess)
+        reg = self._check_stall(cur, reg, guess, step)
+        return self._check_steady(cur, reg, guess)
 
     def _degenerate_corners(self, reg: Registration, step: np.ndarray, guess: np.ndarray,
                             u: tuple[float, float]) -> Registration:
@@ -553,7 +564,41 @@ class Tracker:
         self.n_feature_steps += 1
         return part
 
-    def _check_stall(self, cur, reg: Registration, guess: np.ndarray) -> Registration:
+    def _check_steady(self, cur, reg: Registration, guess: np.ndarray) -> Registration:
+        """Odom/GuessSteady: ``reg``, or, where the motion has been steady and ``reg`` leaves it,
+        the frame registered from the constant-velocity ``guess``, where that holds at the guess
+        and fits nearly as well.
+
+        bench31/29 (the final code's oracle recording, seed 0, replayed), 237.5 s: twelve frames into
+        a right turn in place at 3 deg a frame, facing a wall with a dot grid whose period is the
+        turn's image shift (4.6 px at 160 px) beside a striped door jamb, the corners measured
+        0.02 deg and 3.8 cm forward, the dense registration from there -0.11 deg and 2.5 cm
+        sideways (fitness 0.807), and from the guess -3.05 deg (fitness 0.796); the next frame lost
+        3.4 deg more, and the heading was 7 deg off for the rest of the session."""
+        margin = self.cfg.odom_guess_steady
+        hist = self._steps
+        if margin <= 0.0 or len(hist) < self.cfg.odom_guess_steady_frames:
+            return reg
+        mean = np.mean(hist, axis=0)
+        # a turn in place only: along a corridor that leaves the motion unconstrained, a drive's
+        # guess would hold too after the robot stopped, frame after frame
+        if any(math.hypot(h[0] - mean[0], h[1] - mean[1]) > 0.01 or abs(h[2] - mean[2]) > math.radians(0.5)
+               for h in hist) or math.hypot(mean[0], mean[1]) > 0.01 or abs(mean[2]) < math.radians(1.0):
+            return reg
+
+        def holds(r: Registration) -> bool:
+            dt, dr = delta_between(guess, r.T)
+            return dt <= 0.01 and dr <= math.radians(1.0)
+
+        if holds(reg):
+            return reg
+        alt = self.odom.register(cur, self.memory[self.ref].rgbd, guess, self._method)
+        if self.plausible(alt, guess, tight=True) and holds(alt) and alt.fitness >= reg.fitness - margin:
+            self.n_steady_holds += 1
+            return alt
+        return reg
+
+    def _check_stall(self, cur, reg: Registration, guess: np.ndarray, step: np.ndarray) -> Registration:
         """Odom/FeatureCheckStall: ``reg``, or, where the corners' chain since the reference
         keyframe has moved farther than the check's distance and ``reg`` less than half as far
         along it, the frame registered again from the chain, or ``reg`` at the chain's position.
@@ -580,7 +625,46 @@ class Tracker:
             return reg
         T = reg.T.copy()
         T[:2, 3] = chain[:2, 3]
-        return self._from_chain(cur, reg, guess, chain, moved_on, T)
+        if not self.cfg.odom_feature_check_stall_moves:
+            return self._from_chain(cur, reg, guess, chain, moved_on, T)
+        return self._stall_moves(cur, reg, chain, moved_on, T, step)
+
+    def _stall_moves(self, cur, reg: Registration, chain: np.ndarray, moved_on: Callable[[Registration], bool],
+                     T: np.ndarray, step: np.ndarray) -> Registration:
+        """Odom/FeatureCheckStallMoves: as :meth:`_from_chain`, but the frame registered again
+        from the chain, or ``reg`` at the chain's position ``T``, is judged against the chain
+        (Odom/MaxTranslation, Odom/MaxRotation), not as one step from the previous frame, and
+        the motion guess takes the corners' last ``step``.
+
+        bench31/23 (the final code's oracle recording, seed 0, replayed), 129.2-131.2 s: driving
+        west against keyframe 163, the estimate settled 2-5 cm behind each frame's start while
+        the corners' chain ran on; the check fired with the chain 7.3 cm past the frame's guess
+        (then 9.7 and 12 cm), more than a frame's motion, and the correction was refused as
+        implausible: the error grew 0.08 -> 0.67 m.  The frames before it stalled too, so the
+        gap is theirs, as with Odom/DegenerateStepCheck.  Only on a chain each of whose steps the
+        robot can make (Odom/MaxSpeed, Odom/MaxTurnRate): the same log at 47.1 s, one corners'
+        step of -7.7 cm while the robot drove 2.5 cm forward made the chain 8.4 cm long, and taken
+        there the frame was put 0.39 m off."""
+        c = self.cfg
+        if planar_delta(chain)[1] > math.radians(c.odom_feature_check_rotation) or not self._chain_in_limits:
+            return reg
+
+        def near_chain(r: Registration) -> bool:
+            dt, dr = delta_between(chain, r.T)
+            return dt <= c.odom_max_translation and dr <= math.radians(c.odom_max_rotation)
+
+        again = self.odom.register(cur, self.memory[self.ref].rgbd, chain, self._method)
+        good = again.solved and again.fitness >= c.odom_min_fitness and again.inlier_rmse <= c.odom_max_rmse \
+            and again.out_of_plane <= c.odom_max_out_of_plane
+        if good and near_chain(again) and moved_on(again):
+            out = again
+        else:
+            out = Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
+            if not near_chain(out):
+                return reg
+            self.n_feature_steps += 1
+        self._step_velocity = step
+        return out
 
     def _corner_step(self, gray: np.ndarray | None, corners: int, inliers: int) -> np.ndarray | None:
         """The motion since the previous frame from corners tracked into this one

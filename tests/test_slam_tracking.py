@@ -1039,36 +1039,33 @@ def test_a_straight_drive_down_a_degenerate_corridor_keeps_its_heading_with_the_
         assert dyaw > 3.0
 
 
-@pytest.mark.parametrize("overrides,holds", [(["Odom/FeatureCheckStall=0"], False), ([], True)])
-def test_a_drive_whose_dense_estimate_stands_still_is_caught_by_the_corners_chain(overrides, holds):
-    """bench31/31, the large-flat benchmark's log (oracle-driven, orient, seed 0), 182.1-184.5 s:
-    23 steps west and a 3 deg turn.  Against the first keyframe the dense estimate steps back and
-    then stands still for ten frames, each frame's shortfall under the feature check's 10 cm, and
-    ends 0.3 m behind; the corners' chain since the keyframe, more than 5 cm ahead of it and twice
-    as far as the estimate along it, takes it there (Odom/FeatureCheckStall)."""
+# (scene, true start pose x, y, yaw deg, actions, the rule's switch): the drives of the stall check
+STALLS = {
+    # bench31/31, the large-flat benchmark's log (oracle-driven, orient, seed 0), 182.1-184.5 s: 23
+    # steps west and a 3 deg turn.  Against the first keyframe the dense estimate steps back and then
+    # stands still for ten frames, each frame's shortfall under the feature check's 10 cm, and ends
+    # 0.3 m behind; the corners' chain since the keyframe, more than 5 cm ahead of it and twice as
+    # far as the estimate along it, takes it there (Odom/FeatureCheckStall)
+    "stands_still": ("bench31/31", 18.4781, 5.0539, -179.302, "FFFFFFFFFFFFFFFFFLFFFFFF", "Odom/FeatureCheckStall=0"),
+    # bench31/23, the final code's oracle recording (orient, seed 0), 128.6-131.3 s: 27 steps west
+    # from where a keyframe was taken after a 3 deg turn.  The dense estimate settles a few
+    # centimetres behind each frame's start; by the time it is half the corners' chain behind, the
+    # chain's position is more than a frame's motion from the frame's guess, and judged as one step
+    # it is refused: 0.6 m lost.  Taken as a correction of the frames before it too
+    # (Odom/FeatureCheckStallMoves), the position holds
+    "found_late": ("bench31/23", 7.6609, 4.0264, -178.900, "F" * 27, "Odom/FeatureCheckStallMoves=false"),
+}
+
+
+@pytest.mark.parametrize("holds", [False, True])
+@pytest.mark.parametrize("drive", sorted(STALLS))
+def test_a_drive_whose_dense_estimate_stalls_is_caught_by_the_corners_chain(drive, holds):
+    """A dense estimate that stalls while the robot drives on is taken to the corners' chain since
+    the keyframe (STALLS: each drive, with its rule off and with the defaults)."""
+    scene, x, y, yaw, seq, off = STALLS[drive]
     actions = {"F": Action.FORWARD, "L": Action.LEFT}
-    dist, dyaw, outs = _drive("bench31/31", 18.4781, 5.0539, -179.302,
-                              [actions[c] for c in "FFFFFFFFFFFFFFFFFLFFFFFF"] + [None],
-                              overrides + ["RGBD/LoopClosure=false"])
-    assert all(o.tracking != Tracking.LOST for o in outs)
-    assert dyaw < 1.0
-    if holds:
-        assert dist < 0.05
-    else:
-        assert dist > 0.2
-
-
-@pytest.mark.parametrize("overrides,holds", [(["Odom/FeatureCheckStallMoves=false"], False),
-                                             ([], True)])
-def test_a_stall_found_late_is_corrected_though_the_gap_is_more_than_one_frames_motion(overrides, holds):
-    """bench31/23, the final code's oracle recording (orient, seed 0), 128.6-131.3 s: 27 steps west
-    from where a keyframe was taken after a 3 deg turn.  The dense estimate settles a few
-    centimetres behind each frame's start; by the time it is half the corners' chain behind
-    (Odom/FeatureCheckStall), the chain's position is more than a frame's motion from the frame's
-    guess, and judged as one step it is refused: 0.6 m lost.  Taken as a correction of the frames
-    before it too (Odom/FeatureCheckStallMoves), the position holds."""
-    dist, dyaw, outs = _drive("bench31/23", 7.6609, 4.0264, -178.900, [Action.FORWARD] * 27 + [None],
-                              overrides + ["RGBD/LoopClosure=false"])
+    dist, dyaw, outs = _drive(scene, x, y, yaw, [actions[c] for c in seq] + [None],
+                              ([] if holds else [off]) + ["RGBD/LoopClosure=false"])
     assert all(o.tracking != Tracking.LOST for o in outs)
     assert dyaw < 1.0
     if holds:

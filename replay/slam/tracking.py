@@ -75,7 +75,6 @@ class Tracker:
         self._chain: np.ndarray | None = None
         self._chain_in_limits = False   # ... and each of its steps one the robot can make
         self._steps: list[tuple[float, float, float]] = []   # the last steps (x, y, yaw), for Odom/GuessSteady
-        self.n_steady_holds = 0
         # this frame's corner step, once computed (Odom/GuessCorners computes it before the dense
         # registration, Odom/FeatureCheck reads it after): (step or None,); None until computed
         self._frame_step: tuple[np.ndarray | None] | None = None
@@ -593,10 +592,8 @@ class Tracker:
         if holds(reg):
             return reg
         alt = self.odom.register(cur, self.memory[self.ref].rgbd, guess, self._method)
-        if self.plausible(alt, guess, tight=True) and holds(alt) and alt.fitness >= reg.fitness - margin:
-            self.n_steady_holds += 1
-            return alt
-        return reg
+        return alt if self.plausible(alt, guess, tight=True) and holds(alt) and alt.fitness >= reg.fitness - margin \
+            else reg
 
     def _check_stall(self, cur, reg: Registration, guess: np.ndarray, step: np.ndarray) -> Registration:
         """Odom/FeatureCheckStall: ``reg``, or, where the corners' chain since the reference

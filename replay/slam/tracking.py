@@ -299,9 +299,7 @@ class Tracker:
             return None
         if self._frame_ff is None:
             ff = self.odom.register(cur, self._prev_rgbd, self.velocity, "point_to_plane")
-            c = self.cfg
-            good = ff.solved and ff.fitness >= c.odom_min_fitness and ff.inlier_rmse <= c.odom_max_rmse and \
-                ff.out_of_plane <= c.odom_max_out_of_plane and self._within_limits(*planar_delta(ff.T))
+            good = self._fits(ff) and self._within_limits(*planar_delta(ff.T))
             self._frame_ff = (ff if good else None,)
         ff = self._frame_ff[0]
         return None if ff is None else (self._step_chain @ ff.T, ff)
@@ -412,9 +410,7 @@ class Tracker:
     def plausible(self, reg: Registration, guess: np.ndarray, tight: bool = False) -> bool:
         """Open3D reports success even when it failed: judge fitness, RMSE and motion ourselves."""
         c = self.cfg
-        if not reg.solved or reg.fitness < c.odom_min_fitness:
-            return False
-        if reg.inlier_rmse > c.odom_max_rmse or reg.out_of_plane > c.odom_max_out_of_plane:
+        if not self._fits(reg):
             return False
         # the robot's own limits: a velocity built from a few bad estimates must not carry on
         if not self._within_limits(*delta_between(self.T_ref_cur, reg.T)):
@@ -425,6 +421,12 @@ class Tracker:
         if tight:
             return dt <= c.odom_fallback_translation and dr <= math.radians(c.odom_fallback_rotation)
         return dt <= c.odom_max_translation and dr <= math.radians(c.odom_max_rotation)
+
+    def _fits(self, reg: Registration) -> bool:
+        """The registration solved, with Odom/MinFitness, Odom/MaxRmse and Odom/MaxOutOfPlane."""
+        c = self.cfg
+        return reg.solved and reg.fitness >= c.odom_min_fitness and reg.inlier_rmse <= c.odom_max_rmse and \
+            reg.out_of_plane <= c.odom_max_out_of_plane
 
     def _within_limits(self, step_t: float, step_r: float) -> bool:
         """A frame-to-frame step (m, rad) the robot can make: Odom/MaxSpeed (+ 2 cm) and
@@ -541,7 +543,8 @@ class Tracker:
         return self._from_chain(cur, reg, guess, chain, lambda r: delta_between(chain, r.T)[1] <= 0.5 * limit, T)
 
     def _from_chain(self, cur, reg: Registration, guess: np.ndarray, chain: np.ndarray,
-                    holds: Callable[[Registration], bool], T: np.ndarray) -> Registration:
+                    holds: Callable[[Registration], bool], T: np.ndarray,
+                    step: np.ndarray | None = None) -> Registration:
         """Odom/FeatureCheckDrift and Odom/FeatureCheckStall, where ``reg`` strayed from the
         corners' ``chain`` since the reference keyframe: the frame registered again from the
         chain, where that is plausible and ``holds``; else ``reg`` at ``T`` (its pose with the
@@ -551,17 +554,40 @@ class Tracker:
         a turn the chain of a few noisy steps is no better than the dense estimate (bench31/19,
         SLAM, seed 0: 3.4° lost at 37 s by snapping to it), and turning in place its steps carry
         centimetres of motion that was not there (bench31/23, 50.1-50.4 s: 3 and 15 cm on two 3°
-        turns).  A straight drive is where a slow drift or a stall hides under the per-frame check."""
+        turns).  A straight drive is where a slow drift or a stall hides under the per-frame check.
+
+        With the corners' last ``step`` (Odom/FeatureCheckStallMoves): "plausible" is against the
+        chain (Odom/MaxTranslation, Odom/MaxRotation), not as one step from the previous frame,
+        the motion guess takes ``step``, and only on a chain each of whose steps the robot can
+        make (see :meth:`_check_stall`)."""
         if planar_delta(chain)[1] > math.radians(self.cfg.odom_feature_check_rotation):
             return reg
+        if step is None:
+            def ok_part(r: Registration) -> bool:
+                return self.plausible(r, guess)
+            ok_again = ok_part
+        else:
+            if not self._chain_in_limits:
+                return reg
+            c = self.cfg
+
+            def ok_part(r: Registration) -> bool:   # near the chain
+                dt, dr = delta_between(chain, r.T)
+                return dt <= c.odom_max_translation and dr <= math.radians(c.odom_max_rotation)
+
+            def ok_again(r: Registration) -> bool:
+                return self._fits(r) and ok_part(r)
         again = self.odom.register(cur, self.memory[self.ref].rgbd, chain, self._method)
-        if self.plausible(again, guess) and holds(again):
-            return again
-        part = Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
-        if not self.plausible(part, guess):
-            return reg
-        self.n_feature_steps += 1
-        return part
+        if ok_again(again) and holds(again):
+            out = again
+        else:
+            out = Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
+            if not ok_part(out):
+                return reg
+            self.n_feature_steps += 1
+        if step is not None:
+            self._step_velocity = step
+        return out
 
     def _check_steady(self, cur, reg: Registration, guess: np.ndarray) -> Registration:
         """Odom/GuessSteady: ``reg``, or, where the motion has been steady and ``reg`` leaves it,
@@ -608,7 +634,18 @@ class Tracker:
         between the two: the corners' steps come out short, 11 % at 181-185 s on that log (their
         optical flow against the flow the true step gives; 3.5 % on corners whose depth
         neighbourhood is smooth), so over a keyframe's 0.3 m the chain falls 5 cm behind a right
-        dense estimate, and checked at 5 cm that way /19 went from 0.029 to 0.126 m."""
+        dense estimate, and checked at 5 cm that way /19 went from 0.029 to 0.126 m.
+
+        Odom/FeatureCheckStallMoves: the correction is judged against the chain, not as one step
+        from the previous frame.  bench31/23 (the final code's oracle recording, seed 0,
+        replayed), 129.2-131.2 s: driving west against keyframe 163, the estimate settled 2-5 cm
+        behind each frame's start while the corners' chain ran on; the check fired with the chain
+        7.3 cm past the frame's guess (then 9.7 and 12 cm), more than a frame's motion, and the
+        correction was refused as implausible: the error grew 0.08 -> 0.67 m.  The frames before it stalled too, so the
+        gap is theirs, as with Odom/DegenerateStepCheck.  Only on a chain each of whose steps the
+        robot can make (Odom/MaxSpeed, Odom/MaxTurnRate): the same log at 47.1 s, one corners'
+        step of -7.7 cm while the robot drove 2.5 cm forward made the chain 8.4 cm long, and taken
+        there the frame was put 0.39 m off."""
         limit = self.cfg.odom_feature_check_stall
         chain = self._chain
         if limit <= 0.0 or chain is None:
@@ -622,46 +659,8 @@ class Tracker:
             return reg
         T = reg.T.copy()
         T[:2, 3] = chain[:2, 3]
-        if not self.cfg.odom_feature_check_stall_moves:
-            return self._from_chain(cur, reg, guess, chain, moved_on, T)
-        return self._stall_moves(cur, reg, chain, moved_on, T, step)
-
-    def _stall_moves(self, cur, reg: Registration, chain: np.ndarray, moved_on: Callable[[Registration], bool],
-                     T: np.ndarray, step: np.ndarray) -> Registration:
-        """Odom/FeatureCheckStallMoves: as :meth:`_from_chain`, but the frame registered again
-        from the chain, or ``reg`` at the chain's position ``T``, is judged against the chain
-        (Odom/MaxTranslation, Odom/MaxRotation), not as one step from the previous frame, and
-        the motion guess takes the corners' last ``step``.
-
-        bench31/23 (the final code's oracle recording, seed 0, replayed), 129.2-131.2 s: driving
-        west against keyframe 163, the estimate settled 2-5 cm behind each frame's start while
-        the corners' chain ran on; the check fired with the chain 7.3 cm past the frame's guess
-        (then 9.7 and 12 cm), more than a frame's motion, and the correction was refused as
-        implausible: the error grew 0.08 -> 0.67 m.  The frames before it stalled too, so the
-        gap is theirs, as with Odom/DegenerateStepCheck.  Only on a chain each of whose steps the
-        robot can make (Odom/MaxSpeed, Odom/MaxTurnRate): the same log at 47.1 s, one corners'
-        step of -7.7 cm while the robot drove 2.5 cm forward made the chain 8.4 cm long, and taken
-        there the frame was put 0.39 m off."""
-        c = self.cfg
-        if planar_delta(chain)[1] > math.radians(c.odom_feature_check_rotation) or not self._chain_in_limits:
-            return reg
-
-        def near_chain(r: Registration) -> bool:
-            dt, dr = delta_between(chain, r.T)
-            return dt <= c.odom_max_translation and dr <= math.radians(c.odom_max_rotation)
-
-        again = self.odom.register(cur, self.memory[self.ref].rgbd, chain, self._method)
-        good = again.solved and again.fitness >= c.odom_min_fitness and again.inlier_rmse <= c.odom_max_rmse \
-            and again.out_of_plane <= c.odom_max_out_of_plane
-        if good and near_chain(again) and moved_on(again):
-            out = again
-        else:
-            out = Registration(T, reg.fitness, reg.inlier_rmse, reg.out_of_plane, reg.solved)
-            if not near_chain(out):
-                return reg
-            self.n_feature_steps += 1
-        self._step_velocity = step
-        return out
+        return self._from_chain(cur, reg, guess, chain, moved_on, T,
+                                step if self.cfg.odom_feature_check_stall_moves else None)
 
     def _corner_step(self, gray: np.ndarray | None, corners: int, inliers: int) -> np.ndarray | None:
         """The motion since the previous frame from corners tracked into this one
